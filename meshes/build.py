@@ -54,25 +54,34 @@ def _make_model(spec: MeshSpec) -> dict:
     gmsh.model.addPhysicalGroup(spec.dim, volumes, 1, name="domain")
     _set_size_field(spec, [surfaces_by_name[name][0] for name in spec.inlet_names])
     gmsh.model.mesh.generate(spec.dim)
-    if spec.dim == 3:
-        _snap_to_planes(spec, surfaces_by_name)
+    _snap_to_planes(spec, surfaces_by_name)
     return {"gdim": spec.dim, "boundaries": boundaries}
 
 
-def _snap_to_planes(spec: MeshSpec, surfaces_by_name: dict[str, list[int]]) -> None:
-    """Put the nodes of each side exactly on its plane (gmsh's are off by an ulp or so)."""
+def _snap_to_planes(spec: MeshSpec, entities_by_name: dict[str, list[int]]) -> None:
+    """Put the nodes of each side and level exactly on its line or plane (gmsh's can be off by
+    an ulp or so)."""
     lo, hi = spec.lower, spec.upper
     planes = {"bottom": (1, lo[1]), "top": (1, hi[1]), "left": (0, lo[0]), "right": (0, hi[0])}
-    planes |= {"back": (2, lo[2]), "front": (2, hi[2])}
+    if spec.dim == 3:
+        planes |= {"back": (2, lo[2]), "front": (2, hi[2])}
     planes |= {name: (1, lo[1]) for name in spec.inlet_names}
-    for name, (axis, value) in planes.items():
-        for surface in surfaces_by_name.get(name, []):
-            tags, coords, params = gmsh.model.mesh.getNodes(2, surface, includeBoundary=True)
-            coords = coords.reshape(-1, 3)
-            off = np.flatnonzero(coords[:, axis] != value)
-            coords[off, axis] = value
-            for k in off:
-                gmsh.model.mesh.setNode(int(tags[k]), coords[k].tolist(), [])
+    targets = [
+        (entity, axis, value)
+        for name, (axis, value) in planes.items()
+        for entity in entities_by_name.get(name, [])
+    ]
+    targets += [
+        (entity, 1, float(y))
+        for entity, y in zip(entities_by_name.get("levels", []), spec.levels, strict=True)
+    ]
+    for entity, axis, value in targets:
+        tags, coords, _ = gmsh.model.mesh.getNodes(spec.dim - 1, entity, includeBoundary=True)
+        coords = coords.reshape(-1, 3)
+        off = np.flatnonzero(coords[:, axis] != value)
+        coords[off, axis] = value
+        for k in off:
+            gmsh.model.mesh.setNode(int(tags[k]), coords[k].tolist(), [])
 
 
 def _merge_close(values: list[float], tol: float) -> list[float]:
@@ -89,7 +98,8 @@ def _snap(value: float, kept: list[float]) -> float:
 
 
 def _rectangle_geometry(spec: MeshSpec) -> dict[str, list[int]]:
-    """The rectangle, its bottom split at the inlets' ends; boundary name -> curve tags."""
+    """The rectangle, its bottom split at the inlets' ends and its height at the levels, one
+    surface per strip between levels; boundary name -> curve tags (``"levels"``: the lines)."""
     geo = gmsh.model.geo
     (x0, y0), (x1, y1) = spec.lower, spec.upper
     tol = 1e-12 * max(spec.size)
@@ -100,50 +110,64 @@ def _rectangle_geometry(spec: MeshSpec) -> dict[str, list[int]]:
     xs = _merge_close([x0, x1, *(v for a, b, _ in spans for v in (a, b))], tol)
     xs[0], xs[-1] = x0, x1  # the corners stay exact
     named = {(_snap(a, xs), _snap(b, xs)): name for a, b, name in spans}
+    ys = [y0, *spec.levels, y1]
+    lefts = [geo.addPoint(x0, y, 0.0) for y in ys[1:]]
+    rights = [geo.addPoint(x1, y, 0.0) for y in ys[1:]]
     bottom_points = [geo.addPoint(x, y0, 0.0) for x in xs]
-    p_top_right, p_top_left = geo.addPoint(x1, y1, 0.0), geo.addPoint(x0, y1, 0.0)
+    lefts.insert(0, bottom_points[0])
+    rights.insert(0, bottom_points[-1])
     curves: dict[str, list[int]] = {name: [] for name in (*SIDE_NAMES[2], *spec.inlet_names)}
-    loop = []
+    curves["levels"] = []
+    below = []  # the curves under the current strip, left to right
     for k in range(len(xs) - 1):
         line = geo.addLine(bottom_points[k], bottom_points[k + 1])
         curves[named.get((xs[k], xs[k + 1]), "bottom")].append(line)
-        loop.append(line)
-    for name, (a, b) in {
-        "right": (bottom_points[-1], p_top_right),
-        "top": (p_top_right, p_top_left),
-        "left": (p_top_left, bottom_points[0]),
-    }.items():
-        line = geo.addLine(a, b)
-        curves[name].append(line)
-        loop.append(line)
-    geo.addPlaneSurface([geo.addCurveLoop(loop)])
+        below.append(line)
+    for k in range(len(ys) - 1):
+        right = geo.addLine(rights[k], rights[k + 1])
+        left = geo.addLine(lefts[k + 1], lefts[k])
+        last = k == len(ys) - 2
+        above = geo.addLine(rights[k + 1], lefts[k + 1])  # right to left
+        curves["right"].append(right)
+        curves["left"].append(left)
+        curves["top" if last else "levels"].append(above)
+        geo.addPlaneSurface([geo.addCurveLoop([*below, right, above, left])])
+        below = [-above]
     return curves
 
 
 def _box_geometry(spec: MeshSpec) -> dict[str, list[int]]:
-    """The box, square inlets cut out of its bottom face; boundary name -> surface tags."""
+    """The box, square inlets cut out of its bottom face and one volume per strip between
+    levels; boundary name -> surface tags (``"levels"``: the level planes)."""
     geo = gmsh.model.geo
     lo, hi = spec.lower, spec.upper
+    ys = [lo[1], *spec.levels, hi[1]]
 
-    def corner(ix: int, iy: int, iz: int) -> tuple[float, float, float]:
-        return (lo[0], hi[0])[ix], (lo[1], hi[1])[iy], (lo[2], hi[2])[iz]
+    def corner(ix: int, k: int, iz: int) -> tuple[float, float, float]:
+        return (lo[0], hi[0])[ix], ys[k], (lo[2], hi[2])[iz]
 
-    points = {c: geo.addPoint(*corner(*c)) for c in _CUBE_CORNERS}
+    points: dict[tuple, int] = {}
     lines: dict[tuple, int] = {}
+
+    def point(c: tuple) -> int:
+        if c not in points:
+            points[c] = geo.addPoint(*corner(*c))
+        return points[c]
 
     def edge(a: tuple, b: tuple) -> int:
         """Signed line from corner a to corner b, each edge made once."""
         if (b, a) in lines:
             return -lines[(b, a)]
         if (a, b) not in lines:
-            lines[(a, b)] = geo.addLine(points[a], points[b])
+            lines[(a, b)] = geo.addLine(point(a), point(b))
         return lines[(a, b)]
 
     def face(corners: tuple) -> int:
         ring = [*corners, corners[0]]
         return geo.addCurveLoop([edge(ring[k], ring[k + 1]) for k in range(4)])
 
-    surfaces: dict[str, list[int]] = {}
+    surfaces: dict[str, list[int]] = {name: [] for name in SIDE_NAMES[3]}
+    surfaces["levels"] = []
     holes, inlet_surfaces = [], []
     for i, inlet in enumerate(spec.inlets):
         xc, zc = spec.inlet_center(i)
@@ -155,16 +179,26 @@ def _box_geometry(spec: MeshSpec) -> dict[str, list[int]]:
         holes.append(loop)
         inlet_surfaces.append(geo.addPlaneSurface([loop]))
         surfaces[spec.inlet_names[i]] = [inlet_surfaces[-1]]
-    for name, corners in _CUBE_FACES.items():
-        loops = [face(corners)] + (holes if name == "bottom" else [])
-        surfaces[name] = [geo.addPlaneSurface(loops)]
-    shell = [s for name in SIDE_NAMES[3] for s in surfaces[name]] + inlet_surfaces
-    geo.addVolume([geo.addSurfaceLoop(shell)])
+    floor = geo.addPlaneSurface([face(_CUBE_FACES["bottom"]), *holes])
+    surfaces["bottom"].append(floor)
+    shell_below = [floor, *inlet_surfaces]
+    for k in range(len(ys) - 1):
+
+        def lifted(corners: tuple, k=k) -> tuple:
+            return tuple((ix, k + iy, iz) for ix, iy, iz in corners)
+
+        shell = list(shell_below)
+        for name in ("left", "right", "back", "front"):
+            surfaces[name].append(geo.addPlaneSurface([face(lifted(_CUBE_FACES[name]))]))
+            shell.append(surfaces[name][-1])
+        ceiling = geo.addPlaneSurface([face(lifted(_CUBE_FACES["top"]))])
+        surfaces["top" if k == len(ys) - 2 else "levels"].append(ceiling)
+        shell.append(ceiling)
+        geo.addVolume([geo.addSurfaceLoop(shell)])
+        shell_below = [ceiling]
     return surfaces
 
 
-#: corner (ix, iy, iz) of the box, 0 = lower and 1 = upper along each axis
-_CUBE_CORNERS = [(ix, iy, iz) for ix in (0, 1) for iy in (0, 1) for iz in (0, 1)]
 #: each side of the box as a ring of corners
 _CUBE_FACES = {
     "bottom": ((0, 0, 0), (1, 0, 0), (1, 0, 1), (0, 0, 1)),

@@ -101,6 +101,10 @@ class MeshSpec:
         cell_size: cell size away from inlets and bands, m, > 0.
         inlets: inlet patches on the bottom (non-overlapping).
         bands: horizontal bands with their own cell size.
+        levels: heights y, m, strictly inside the domain, at which the mesh has a horizontal
+            line (2D) or plane (3D) of cell edges or faces. A field that depends on y only and
+            is linear between levels (a flat interface of set thickness, a flat bed surface)
+            is then exactly a P1 function, so a stratified fluid is a discrete rest state.
         file: path of a gmsh .msh file; when set, the geometry and the boundary names come from
             its physical groups (its dimension must be ``dim``), size, origin and cell_size are
             not used, and inlets and bands must be empty.
@@ -112,6 +116,7 @@ class MeshSpec:
     cell_size: float = 5e-3
     inlets: tuple[InletSpec, ...] = ()
     bands: tuple[BandSpec, ...] = ()
+    levels: tuple[float, ...] = ()
     file: str | None = None
 
     def __post_init__(self):
@@ -120,9 +125,9 @@ class MeshSpec:
         if self.file is not None:
             if not self.file:
                 raise ValueError(f"file: must be a path to a .msh file or None (got {self.file!r})")
-            if self.inlets or self.bands:
+            if self.inlets or self.bands or self.levels:
                 raise ValueError(
-                    "file: inlets and bands must be empty when file is set (the file's "
+                    "file: inlets, bands and levels must be empty when file is set (the file's "
                     f"physical groups name the boundaries) (got {self.file!r})"
                 )
             return
@@ -138,6 +143,7 @@ class MeshSpec:
             raise ValueError(f"cell_size: must be > 0 m (got {self.cell_size!r})")
         self._check_inlets()
         self._check_bands()
+        self._check_levels()
 
     @property
     def lower(self) -> tuple[float, ...]:
@@ -264,3 +270,21 @@ class MeshSpec:
                     f"bands[{i}].cell_size: must be <= cell_size = {self.cell_size!r} m "
                     f"(bands refine) (got {band.cell_size!r})"
                 )
+
+    def _check_levels(self):
+        y_lo, y_hi = self.lower[VERTICAL_AXIS], self.upper[VERTICAL_AXIS]
+        levels = self.levels
+        if not all(isinstance(y, (int, float)) and math.isfinite(y) for y in levels):
+            raise ValueError(f"levels: must be finite heights y, m (got {levels!r})")
+        # closer than a thousandth of a cell they would make slivers
+        gap = 1e-3 * self.cell_size
+        if not all(y_lo + gap < y < y_hi - gap for y in levels):
+            raise ValueError(
+                f"levels: every height must lie strictly inside the domain's y range "
+                f"({y_lo!r}, {y_hi!r}) m, at least {gap!r} m from its ends (got {levels!r})"
+            )
+        if any(b - a <= gap for a, b in zip(levels, levels[1:], strict=False)):
+            raise ValueError(
+                f"levels: heights must increase, each more than {gap!r} m above the previous "
+                f"(got {levels!r})"
+            )

@@ -7,6 +7,7 @@ from mpi4py import MPI
 
 from fluid import BoundaryCondition, FluidConfig, FluidSolver, Phase
 from fluid.expression import compile_expression
+from meshes import MeshSpec, build_mesh
 from meshes.domain import tag_boundaries
 
 WATER = Phase("water", 1000.0, 1e-3)
@@ -59,13 +60,14 @@ def test_one_fluid_at_rest_over_porosity_jump(dim, n, steps):
     assert error < 1e-10
 
 
-def _two_fluid_rest(n, dim, perturb, steps=200, dt=1e-3, width=0.005):
-    domain = _box(n, dim, perturb)
-    profile = f"0.5*(1 - tanh((y - {0.5 * L})/{width}))"
+def _two_fluid_rest(n, dim, perturb, steps=200, dt=1e-3, width=0.005, domain=None, profile=None):
+    domain = domain or _box(n, dim, perturb)
+    profile = profile or f"0.5*(1 - tanh((y - {0.5 * L})/{width}))"
+    walls = [name for name in domain.boundaries if name != "domain"]
     config = FluidConfig(
         phases=(WATER, AIR),
         initial_concentration=profile,
-        boundaries={"walls": BoundaryCondition("no_slip")},
+        boundaries={name: BoundaryCondition("no_slip") for name in walls},
     )
     a0 = compile_expression(profile)
     # water (a = 1) in the bed below (phi = 0.4), air above (phi = 1), both jumps together
@@ -98,3 +100,21 @@ def test_two_fluids_at_rest_perturbed_meshes_decrease():
     if MPI.COMM_WORLD.rank == 0:
         print("\nwater|air at rest, perturbed meshes 10, 20, 40: max|v| =", speeds)
     assert speeds[0] > speeds[1] > speeds[2]
+
+
+@pytest.mark.mpi
+def test_two_fluids_at_rest_unstructured_meshes_with_levels():
+    """Unstructured (gmsh) meshes whose edges follow the two ends of a flat interface of
+    thickness 2 delta (``MeshSpec.levels``): a, rho(a) and phi = 1 - 0.6 a are linear in y in
+    every cell, so the P2 hydrostatic split balances gravity and rest is a discrete solution."""
+    y0, delta = 0.5 * L, 0.0025
+    profile = f"clip(({y0 + delta} - y) / {2 * delta}, 0, 1)"
+    speeds = []
+    for n in (10, 20, 40):
+        spec = MeshSpec(dim=2, size=(L, L), cell_size=L / n, levels=(y0 - delta, y0 + delta))
+        domain = build_mesh(spec, MPI.COMM_WORLD)
+        speeds.append(_two_fluid_rest(n, 2, 0.0, domain=domain, profile=profile))
+    if MPI.COMM_WORLD.rank == 0:
+        print("\nwater|air at rest in phi 0.4|1, unstructured meshes h = L/10, L/20, L/40 with")
+        print("levels at the interface ends: max|v| after 200 steps =", speeds)
+    assert max(speeds) < 1e-10

@@ -20,6 +20,7 @@ SPEC_2D = MeshSpec(
         InletSpec(center=(0.0117,), width=1.3e-3),
     ),
     bands=(BandSpec(y_min=0.51, y_max=0.512, cell_size=5e-4),),
+    levels=(0.505, 0.5105),
 )
 
 SPEC_3D = MeshSpec(
@@ -28,6 +29,7 @@ SPEC_3D = MeshSpec(
     origin=(0.0, -0.005, 0.002),
     cell_size=4e-3,
     inlets=(InletSpec(center=(0.006, 0.006), width=3e-3), InletSpec(center=(0.015, 0.007))),
+    levels=(-0.001,),
 )
 
 
@@ -227,3 +229,18 @@ def test_an_error_on_rank_0_is_raised_on_every_rank(comm, raised, expected):
     import gmsh
 
     assert not gmsh.isInitialized()  # the session was closed
+
+
+@pytest.mark.mpi
+def test_levels_are_lines_of_vertices_that_no_cell_crosses(built):
+    spec, domain = built
+    mesh = domain.mesh
+    x = mesh.geometry.x
+    cells = mesh.geometry.dofmaps[0]
+    owned = mesh.topology.index_map(mesh.topology.dim).size_local
+    y = x[cells[:owned], 1]
+    for level in spec.levels:
+        crossing = np.sum((y.min(axis=1) < level) & (y.max(axis=1) > level))
+        on_level = np.sum(np.any(y == level, axis=1))
+        assert domain.comm.allreduce(int(crossing), op=MPI.SUM) == 0
+        assert domain.comm.allreduce(int(on_level), op=MPI.SUM) > 0

@@ -59,6 +59,11 @@ def test_touching_inlets_and_corner_inlets_are_allowed_in_2d():
         ({"inlets": (InletSpec(cell_size=2e-3),)}, "inlets[0].cell_size:"),  # > width
         ({"bands": (BandSpec(y_min=0.05, y_max=0.2),)}, "bands[0].y_min:"),
         ({"bands": (BandSpec(cell_size=1.0),)}, "bands[0].cell_size:"),  # coarser than mesh
+        ({"levels": (0.0,)}, "levels:"),  # on the bottom
+        ({"levels": (0.05, 0.2)}, "levels:"),  # above the top
+        ({"levels": (0.06, 0.05)}, "levels:"),  # decreasing
+        ({"levels": (float("nan"),)}, "levels:"),
+        ({"file": "a.msh", "levels": (0.05,)}, "file:"),
         ({"file": "a.msh", "inlets": (InletSpec(),)}, "file:"),
         ({"file": ""}, "file:"),
     ],

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from grains import ContactConfig, GaussSeidelConfig, GrainsConfig, GrainSolver, GrainState, Walls
+from grains.neighbours import PAIR, cell_sort, facet_cells, find_candidates, make_grid
 
 HERE = Path(__file__).resolve().parent
 VENV = HERE / ".migflow-venv"
@@ -56,12 +57,33 @@ def lattice(across, layers):
     return x, lo, hi
 
 
-def run_sparge(x, lo, hi, steps):
+def max_overlap(x, lo, hi):
+    """Largest interpenetration [m] of equal grains (radius RADIUS) among themselves and with
+    the box walls (floor and sides), measured the same way for both codes."""
+    n = len(x)
+    r = np.full(n, RADIUS)
+    walls = Walls.box(lo, hi)
+    glo, inv_h, dims = make_grid(x, 2.0 * RADIUS, max_cells=4 * n + 64)
+    order, start = cell_sort(x, glo, inv_h, dims)
+    xs = np.ascontiguousarray(x[order])
+    wstart, witems = facet_cells(walls.facets, RADIUS, glo, inv_h, dims)
+    ci, cj, kind = find_candidates(
+        xs, r, np.zeros(n, bool), start, glo, inv_h, dims, 0.0, walls.facets, walls.planes,
+        wstart, witems,
+    )  # fmt: skip
+    pair = kind == PAIR
+    gap = np.linalg.norm(xs[cj[pair]] - xs[ci[pair]], axis=1) - 2.0 * RADIUS
+    w = cj[~pair] - n - walls.facets.shape[0]
+    wall_gap = np.einsum("kd,kd->k", xs[ci[~pair]] - walls.planes[w, 0], walls.planes[w, 1])
+    return float(max(0.0, -gap.min(initial=0.0), -(wall_gap - RADIUS).min(initial=0.0)))
+
+
+def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT):
     dim = x.shape[1]
     st = GrainState.from_radii(x, RADIUS, DENSITY)
     config = GrainsConfig(
         contact=ContactConfig(friction=FRICTION, alert_distance=RADIUS),
-        gauss_seidel=GaussSeidelConfig(tolerance=TOL_DISTANCE / DT, max_iterations=20000),
+        gauss_seidel=GaussSeidelConfig(tolerance=tolerance, max_iterations=20000),
     )
     g = np.zeros(dim)
     g[-1] = -9.81
@@ -70,6 +92,7 @@ def run_sparge(x, lo, hi, steps):
     rows = []
     for _ in range(steps):
         s = solver.step(DT)
+        speed = np.linalg.norm(st.v, axis=1)
         rows.append(
             (
                 s.time_step,
@@ -79,19 +102,25 @@ def run_sparge(x, lo, hi, steps):
                 s.contacts,
                 s.cap_hit,
                 s.time_detection,
+                speed.max(),
+                np.sqrt(np.mean(speed**2)),
             )
         )
     a = np.array(rows, float)
     return {
+        "tolerance_m_per_s": tolerance,
         "time_per_step_s": float(a[:, 0].mean()),
         "time_gauss_seidel_per_step_s": float(a[:, 1].mean()),
+        "median_time_contacts_per_step_s": float(np.median(a[:, 1] + a[:, 6])),
         "time_detection_per_step_s": float(a[:, 6].mean()),
         "full_sweeps_per_step": float(a[:, 2].mean()),
         "local_solves_per_step": float(a[:, 3].mean()),
         "contacts": float(a[:, 4].mean()),
         "cap_hits": int(a[:, 5].sum()),
         "contact_updates_per_s": float(a[:, 3].sum() / a[:, 1].sum()),
-        "final_max_overlap_over_r": float(max(0.0, -solver.contacts().gap.min()) / RADIUS),
+        "final_max_overlap_over_r": max_overlap(st.x, lo, hi) / RADIUS,
+        "mean_rms_speed_m_per_s": float(a[:, 8].mean()),
+        "mean_max_speed_m_per_s": float(a[:, 7].mean()),
     }
 
 
@@ -133,7 +162,7 @@ def migflow_python():
     return py, ""
 
 
-def run_migflow(py, x, lo, hi, steps):
+def run_migflow(py, x, lo, hi, steps, tol=TOL_DISTANCE):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "packing.npz"
         np.savez(path, x=x, r=np.full(len(x), RADIUS), density=DENSITY, lo=lo, hi=hi)
@@ -144,7 +173,7 @@ def run_migflow(py, x, lo, hi, steps):
                 str(HERE / "migflow_contacts.py"),
                 str(path),
                 str(DT),
-                str(TOL_DISTANCE),
+                str(tol),
                 str(steps + 1),
                 str(FRICTION),
             ],
@@ -160,11 +189,16 @@ def run_migflow(py, x, lo, hi, steps):
     t_solve = np.array(d["time_contacts_solve"][1:])
     it = np.array(d["iterations"][1:])
     return {
+        "tol_m": tol,
         "time_per_step_s": float(t_step.mean()),
         "time_contacts_solve_per_step_s": float(t_solve.mean()),
+        "median_time_contacts_solve_per_step_s": float(np.median(t_solve)),
         "iterations_per_step (MigFlow's count)": float(np.abs(it).mean()),
         "not_converged_steps": int(np.sum(it < 0)),
         "contacts_final": d["contacts"],
+        "final_max_overlap_over_r": max_overlap(np.array(d["x_final"]), lo, hi) / RADIUS,
+        "mean_rms_speed_m_per_s": float(np.mean(d["v_rms"][1:])),
+        "mean_max_speed_m_per_s": float(np.mean(d["v_max"][1:])),
     }
 
 

@@ -3,6 +3,7 @@
 Run by bench/grains_step.py in MigFlow's own Python 3.11 venv:
     python bench/migflow_contacts.py PACKING.npz DT TOL_DISTANCE STEPS FRICTION
 The packing holds x (n, dim), r (n,), density, lo, hi (box walls: floor and sides, open top).
+Prints per-step times, iterations, largest and rms grain speeds [m/s], and the final positions.
 MigFlow's ``tol`` is a distance: NLGS stops when dt times the largest velocity change is below it.
 """
 
@@ -54,7 +55,7 @@ def main():
     g = np.zeros(dim)
     g[-1] = -9.81
     forces = (vol * rho)[:, None] * g[None, :]
-    iters, t_solve, t_step = [], [], []
+    iters, t_solve, t_step, v_max, v_rms = [], [], [], [], []
     for _ in range(steps):
         t0 = time.perf_counter()
         ok = p.iterate(dt, forces, tol=tol)
@@ -63,6 +64,9 @@ def main():
         iters.append(p.get_iters_contacts_solve())
         if not ok:
             iters[-1] = -abs(iters[-1])
+        speed = np.linalg.norm(p.velocity(), axis=1)
+        v_max.append(float(speed.max()))
+        v_rms.append(float(np.sqrt(np.mean(speed**2))))
     print(
         json.dumps(
             {
@@ -71,7 +75,9 @@ def main():
                 "time_contacts_solve": t_solve,
                 "iterations": iters,
                 "contacts": int(p.contacts().shape[0]) if hasattr(p.contacts(), "shape") else None,
-                "x_final": p.position().tolist()[:0],
+                "v_max": v_max,
+                "v_rms": v_rms,
+                "x_final": p.position().tolist(),
             }
         )
     )

@@ -19,13 +19,15 @@ One local solve (exact for that contact, all others frozen):
   pn <- max(0, pn - m_n (u_n + gap/dt))           (g + dt u_n >= 0, complementary to pn)
   pt <- proj_{|pt| <= mu pn} (pt - m_t u_t)       (stick, or slide against the slip)
 
-Iteration (a work-list Gauss–Seidel): a full sweep in memory order solves every contact and
-gives the residual; each contact whose solve changed a body by more than ``tol`` puts the
-other contacts of that body into a FIFO queue, which is then solved until it is empty (only
-contacts next to a change are revisited); then a full sweep again. The iteration stops after
-a full sweep in which no contact changed its relative velocity by ``tol`` [m/s] or more, or
-when the local solves reach ``max_iter`` times the number of contacts (the cap). Returns
-(full sweeps, residual of the last full sweep, local solves).
+Iteration: plain sweeps over the contacts in memory order (grains and their contacts are in
+cell order, so the two body rows of a contact are near the rows of the previous one). The
+iteration stops after a full sweep in which no contact changed its relative velocity by
+``tol`` [m/s] or more (the residual), or after ``max_iter`` full sweeps (the cap). Returns
+(full sweeps, residual of the last sweep, local solves).
+
+A work-list variant (re-solving only the contacts next to a change, as MigFlow's queue does)
+was measured slower: its random access runs at ~5e6 solves/s against 5e7 for the plain sweep,
+and it saves too few solves to make up for it (bench/grains_step.py, 2,400 disks).
 """
 
 import numba
@@ -33,7 +35,6 @@ import numpy as np
 
 BODY_COLUMNS = {2: 5, 3: 8}
 CONTACT_COLUMNS = {2: 8, 3: 11}
-QUEUE_FRACTION = 1.0
 
 
 @numba.njit(cache=True)
@@ -176,90 +177,26 @@ def warm_start(B, C, ci, cj):
 
 
 @numba.njit(cache=True)
-def body_contacts(ci, cj, nb):
-    """CSR (start, items) of the contacts of each body."""
-    nc = ci.shape[0]
-    start = np.zeros(nb + 1, np.int64)
-    for k in range(nc):
-        start[ci[k] + 1] += 1
-        start[cj[k] + 1] += 1
-    for b in range(nb):
-        start[b + 1] += start[b]
-    fill = start[:-1].copy()
-    items = np.empty(2 * nc, np.int64)
-    for k in range(nc):
-        items[fill[ci[k]]] = k
-        fill[ci[k]] += 1
-        items[fill[cj[k]]] = k
-        fill[cj[k]] += 1
-    return start, items
-
-
-@numba.njit(cache=True)
-def _push_neighbours(B, b, k, start, items, queue, queued, tail, nq, col_w):
-    """Queue the contacts of body b (other than k) that are not queued yet."""
-    if B[b, col_w] == 0.0 and B[b, col_w + 1] == 0.0:
-        return tail  # a wall or fixed grain: its velocity never changes
-    for e in range(start[b], start[b + 1]):
-        c = items[e]
-        if c != k and not queued[c]:
-            queued[c] = True
-            queue[tail] = c
-            tail += 1
-            if tail == nq:
-                tail = 0
-    return tail
-
-
-@numba.njit(cache=True)
 def _iterate(B, C, ci, cj, tol, max_iter, dim):
     nc = C.shape[0]
-    col_w = 3 if dim == 2 else 6
-    start, items = body_contacts(ci, cj, B.shape[0])
-    nq = nc + 1
-    queue = np.empty(nq, np.int64)
-    queued = np.zeros(nc, np.bool_)
-    push_tol = QUEUE_FRACTION * tol
-    budget = max_iter * max(nc, 1)
-    solves = 0
     sweeps = 0
     res = 0.0
-    while True:
-        # a full sweep in memory order: measures the residual and seeds the queue
-        sweeps += 1
+    while sweeps < max_iter:
         res = 0.0
-        head = 0
-        tail = 0
-        for k in range(nc):
-            i = ci[k]
-            j = cj[k]
-            du = _solve_2d(B, C, k, i, j) if dim == 2 else _solve_3d(B, C, k, i, j)
-            if du > res:
-                res = du
-            if du > push_tol:
-                tail = _push_neighbours(B, i, k, start, items, queue, queued, tail, nq, col_w)
-                tail = _push_neighbours(B, j, k, start, items, queue, queued, tail, nq, col_w)
-        solves += nc
-        if res < tol or solves >= budget:
+        if dim == 2:
+            for k in range(nc):
+                du = _solve_2d(B, C, k, ci[k], cj[k])
+                if du > res:
+                    res = du
+        else:
+            for k in range(nc):
+                du = _solve_3d(B, C, k, ci[k], cj[k])
+                if du > res:
+                    res = du
+        sweeps += 1
+        if res < tol:
             break
-        # then only the contacts next to a body that changed by more than push_tol
-        while head != tail and solves < budget:
-            k = queue[head]
-            head += 1
-            if head == nq:
-                head = 0
-            queued[k] = False
-            i = ci[k]
-            j = cj[k]
-            du = _solve_2d(B, C, k, i, j) if dim == 2 else _solve_3d(B, C, k, i, j)
-            solves += 1
-            if du > push_tol:
-                tail = _push_neighbours(B, i, k, start, items, queue, queued, tail, nq, col_w)
-                tail = _push_neighbours(B, j, k, start, items, queue, queued, tail, nq, col_w)
-        while head != tail:  # budget spent: empty the queue
-            queued[queue[head]] = False
-            head = head + 1 if head + 1 < nq else 0
-    return sweeps, res, solves
+    return sweeps, res, sweeps * nc
 
 
 @numba.njit(cache=True)

@@ -200,7 +200,7 @@ def test_one_sweep_equals_reference(dim, seed, friction):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_converged_frictionless_equals_reference_fixed_point(dim):
-    """Frictionless: the velocities of the contact problem are unique, so the work-list
+    """Frictionless: the velocities of the contact problem are unique, so the sweep
     iteration and plain sweeps repeated to convergence must agree."""
     dt = 1e-4
     solver = prepared(dim, 5, 0.0, dt, n=16)

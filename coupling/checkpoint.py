@@ -138,13 +138,16 @@ def _check_replicated(comm: MPI.Comm, name: str, array: np.ndarray) -> None:
         raise ValueError(f"arrays[{name!r}]: must be the same on every rank")
 
 
-def _the_mesh(functions: Mapping[str, Any], domain: Domain | None):
+def _the_mesh(functions: Mapping[str, Any], domain: Domain | None, comm: MPI.Comm | None):
+    """The one mesh of the functions (and domain), or None without either (comm then needed)."""
     meshes = {id(f.function_space.mesh): f.function_space.mesh for f in functions.values()}
     if domain is not None:
         meshes.setdefault(id(domain.mesh), domain.mesh)
-    if len(meshes) != 1:
+    if not meshes and comm is None:
+        raise ValueError("comm: must be given for a checkpoint without fields or mesh")
+    if len(meshes) > 1:
         raise ValueError("functions: must all live on one mesh (the domain's, if given)")
-    return next(iter(meshes.values()))
+    return next(iter(meshes.values())) if meshes else None
 
 
 def _tmp_path(path: Path) -> Path:
@@ -164,11 +167,12 @@ def write_checkpoint(
 
     Args:
         path: the .h5 file; replaced only once the new one is complete.
-        functions: P1 fields (scalar or vector) by name, all on one mesh.
+        functions: P1 fields (scalar or vector) by name, all on one mesh; may be empty (then
+            with no domain either, no mesh is stored: a checkpoint of grains alone).
         arrays: arrays by name, the same on every rank (checked).
         metadata: JSON-serialisable values (time, steps, ``rng.bit_generator.state``...).
         domain: the Domain of that mesh, to store its named boundaries (for ``read_domain``).
-        comm: the mesh's communicator (default: the mesh's).
+        comm: the mesh's communicator (default: the mesh's; needed without a mesh).
 
     Returns:
         ``path`` as a Path.
@@ -176,14 +180,15 @@ def write_checkpoint(
     path = Path(path)
     arrays = dict(arrays or {})
     metadata_text = json.dumps(dict(metadata or {}))
-    mesh = _the_mesh(functions, domain)
+    mesh = _the_mesh(functions, domain, comm)
     comm = comm if comm is not None else mesh.comm
     for name, array in arrays.items():
         arrays[name] = np.asarray(array)
         _check_replicated(comm, name, arrays[name])
-    num_nodes = mesh.geometry.index_map().size_local
-    parts = comm.gather(_local_mesh(mesh, domain.facet_tags if domain else None), root=ROOT)
-    gathered = {}
+    parts, gathered = None, {}
+    if mesh is not None:
+        num_nodes = mesh.geometry.index_map().size_local
+        parts = comm.gather(_local_mesh(mesh, domain.facet_tags if domain else None), root=ROOT)
     for name, f in functions.items():
         f.x.scatter_forward()
         node_dofs, bs = _p1_node_dofs(f)
@@ -191,23 +196,24 @@ def write_checkpoint(
         gathered[name] = comm.gather(values, root=ROOT)
 
     def write() -> None:
-        canonical = _canonical(parts)
-        order = np.argsort(np.concatenate([p["node_ids"] for p in parts]), kind="stable")
         tmp = _tmp_path(path)
         with h5py.File(tmp, "w") as h5:
             h5.attrs["format"], h5.attrs["version"] = FORMAT, VERSION
             h5.attrs["metadata"] = metadata_text
             h5.attrs["ranks"] = comm.size
-            group = h5.create_group("mesh")
-            for key in ("x", "cells", "facets", "facet_values"):
-                group.create_dataset(key, data=canonical[key])
-            group.attrs["sha256"] = mesh_hash(canonical["x"], canonical["cells"])
-            group.attrs["gdim"] = mesh.geometry.dim
-            boundaries = domain.boundaries if domain is not None else {}
-            group.attrs["boundaries"] = json.dumps(boundaries)
             fields = h5.create_group("functions")
-            for name, values in gathered.items():
-                fields.create_dataset(name, data=np.concatenate(values)[order])
+            if mesh is not None:
+                canonical = _canonical(parts)
+                order = np.argsort(np.concatenate([p["node_ids"] for p in parts]), kind="stable")
+                group = h5.create_group("mesh")
+                for key in ("x", "cells", "facets", "facet_values"):
+                    group.create_dataset(key, data=canonical[key])
+                group.attrs["sha256"] = mesh_hash(canonical["x"], canonical["cells"])
+                group.attrs["gdim"] = mesh.geometry.dim
+                boundaries = domain.boundaries if domain is not None else {}
+                group.attrs["boundaries"] = json.dumps(boundaries)
+                for name, values in gathered.items():
+                    fields.create_dataset(name, data=np.concatenate(values)[order])
             stored = h5.create_group("arrays")
             for name, array in arrays.items():
                 stored.create_dataset(name, data=array)
@@ -246,49 +252,31 @@ def read_checkpoint(
     """Fill ``functions`` (by name) from the checkpoint at ``path``; return (arrays, metadata).
 
     The functions must live on the checkpoint's mesh (the same input mesh, distributed in any
-    way); another mesh is refused. Collective. The arrays come back on every rank.
+    way); another mesh is refused. Without functions (then ``comm`` is needed) only the arrays
+    and metadata are read. Collective. The arrays come back on every rank.
 
     Raises:
         FileNotFoundError: no such file.
         ValueError: not a checkpoint, a different mesh, or a field missing or of another shape.
     """
     path = Path(path)
-    mesh = _the_mesh(functions, None)
+    mesh = _the_mesh(functions, None, comm)
     comm = comm if comm is not None else mesh.comm
-    parts = comm.gather(_local_mesh(mesh, None), root=ROOT)
-    ids = np.asarray(mesh.geometry.input_global_indices, dtype=np.int64)
-    wanted = comm.gather(ids, root=ROOT)
+    parts = wanted = None
+    if mesh is not None:
+        parts = comm.gather(_local_mesh(mesh, None), root=ROOT)
+        ids = np.asarray(mesh.geometry.input_global_indices, dtype=np.int64)
+        wanted = comm.gather(ids, root=ROOT)
     shapes = {name: _p1_node_dofs(f)[1] for name, f in functions.items()}
 
     def read():
-        canonical = _canonical(parts)
         with _open(path) as h5:
-            stored_hash = h5["mesh"].attrs["sha256"]
-            here = mesh_hash(canonical["x"], canonical["cells"])
-            if stored_hash != here:
-                stored_n, stored_c = h5["mesh/x"].shape[0], h5["mesh/cells"].shape[0]
-                raise ValueError(
-                    f"mesh: the checkpoint {str(path)!r} was written on another mesh "
-                    f"({stored_n} nodes, {stored_c} cells, sha256 {stored_hash[:12]}) than "
-                    f"this one ({canonical['x'].shape[0]} nodes, {canonical['cells'].shape[0]} "
-                    f"cells, sha256 {here[:12]}); rebuild it with read_domain"
-                )
-            values = {}
-            for name, bs in shapes.items():
-                if name not in h5["functions"]:
-                    raise ValueError(
-                        f"functions: no field {name!r} in {str(path)!r} "
-                        f"(fields: {sorted(h5['functions'])})"
-                    )
-                data = h5["functions"][name][...]
-                if data.shape[1] != bs:
-                    raise ValueError(
-                        f"functions[{name!r}]: block size {bs} here, {data.shape[1]} stored"
-                    )
-                values[name] = data
+            values, node_ids = ({}, None) if mesh is None else _read_fields(h5, path, parts, shapes)
             arrays = {name: h5["arrays"][name][...] for name in h5["arrays"]}
             metadata = json.loads(h5.attrs["metadata"])
-        positions = [np.searchsorted(canonical["node_ids"], w) for w in wanted]
+        if mesh is None:
+            return [{} for _ in range(comm.size)], arrays, metadata
+        positions = [np.searchsorted(node_ids, w) for w in wanted]
         per_rank = [{n: v[p] for n, v in values.items()} for p in positions]
         return per_rank, arrays, metadata
 
@@ -303,6 +291,35 @@ def read_checkpoint(
     return arrays, metadata
 
 
+def _read_fields(h5, path: Path, parts: list[dict], shapes: dict[str, int]):
+    """The stored nodal values of the fields named in ``shapes`` (after checking the mesh), and
+    the input node ids of their rows."""
+    canonical = _canonical(parts)
+    if "mesh" not in h5:
+        raise ValueError(f"mesh: the checkpoint {str(path)!r} stores no mesh (and no fields)")
+    stored_hash = h5["mesh"].attrs["sha256"]
+    here = mesh_hash(canonical["x"], canonical["cells"])
+    if stored_hash != here:
+        stored_n, stored_c = h5["mesh/x"].shape[0], h5["mesh/cells"].shape[0]
+        raise ValueError(
+            f"mesh: the checkpoint {str(path)!r} was written on another mesh "
+            f"({stored_n} nodes, {stored_c} cells, sha256 {stored_hash[:12]}) than "
+            f"this one ({canonical['x'].shape[0]} nodes, {canonical['cells'].shape[0]} "
+            f"cells, sha256 {here[:12]}); rebuild it with read_domain"
+        )
+    values = {}
+    for name, bs in shapes.items():
+        if name not in h5["functions"]:
+            raise ValueError(
+                f"functions: no field {name!r} in {str(path)!r} (fields: {sorted(h5['functions'])})"
+            )
+        data = h5["functions"][name][...]
+        if data.shape[1] != bs:
+            raise ValueError(f"functions[{name!r}]: block size {bs} here, {data.shape[1]} stored")
+        values[name] = data
+    return values, canonical["node_ids"]
+
+
 def read_domain(path: str | Path, comm: MPI.Comm = MPI.COMM_WORLD) -> Domain:
     """The mesh stored in a checkpoint, distributed over ``comm``, with its named boundaries.
 
@@ -314,6 +331,8 @@ def read_domain(path: str | Path, comm: MPI.Comm = MPI.COMM_WORLD) -> Domain:
 
     def read():
         with _open(path) as h5:
+            if "mesh" not in h5:
+                raise ValueError(f"mesh: the checkpoint {str(path)!r} stores no mesh")
             group = h5["mesh"]
             return {
                 "x": group["x"][...],

@@ -48,6 +48,7 @@ because the grains use G (the projection that the fluid's (1 - phi) grad p integ
 import dataclasses
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -57,6 +58,11 @@ from coupling.drag import DRAG_LAWS, DragParameters, grain_forces
 from coupling.timing import Timers
 
 log = logging.getLogger("sparge")
+
+#: the parts ``CoupledSimulation.initialise`` builds, in order
+BUILD_STEPS = ("mesh", "fluid", "grains", "locator", "porosity")
+#: the name of the checkpoint in a run folder (``output.checkpoint_every``)
+CHECKPOINT_NAME = "checkpoint.h5"
 
 DragLaw = Literal["di_felice", "schiller_naumann", "stokes", "ergun_wen_yu", "ergun"]
 
@@ -185,17 +191,14 @@ class CoupledSimulation:
     # ------------------------------------------------------------------ lifecycle
     def initialise(self) -> "CoupledSimulation":
         """Build every part the scene asks for, in order; returns self."""
-        for name, build in (
-            ("mesh", self._build_mesh),
-            ("fluid", self._build_fluid),
-            ("grains", self._build_grains),
-            ("locator", self._build_locator),
-            ("porosity", self._build_porosity),
-        ):
-            with self.timer(f"initialise/{name}"):
-                build()
+        self._build(BUILD_STEPS)
         self.initialised = True
         return self
+
+    def _build(self, names) -> None:
+        for name in names:
+            with self.timer(f"initialise/{name}"):
+                getattr(self, f"_build_{name}")()
 
     @property
     def coupled(self) -> bool:
@@ -617,14 +620,16 @@ class CoupledSimulation:
     # ------------------------------------------------------------------ running
     def run(self, run=None, *, on_step=None) -> dict:
         """Step to ``scene.time.t_end``, writing through ``run`` (a coupling.outputs.Run) if
-        given; ``on_step(sim, stats)`` is called after every step. Returns a small summary."""
+        given, with a checkpoint ``run.out / CHECKPOINT_NAME`` every ``output.checkpoint_every``
+        steps; ``on_step(sim, stats)`` is called after every step. A restored simulation goes
+        on from its step. Returns a small summary."""
         if run is not None:
             self.timer = run.timer
         if not self.initialised:
             self.initialise()
         out = self.scene.output
         steps = self.scene.time.steps
-        for _ in range(steps):
+        for _ in range(steps - self.steps_done):  # a restored run goes on where it stopped
             stats = self.step()
             if on_step is not None:
                 on_step(self, stats)
@@ -637,9 +642,8 @@ class CoupledSimulation:
                 self.write_snapshot(run)
             run.progress(self.t)
             if out.checkpoint_every and k % out.checkpoint_every == 0:
-                # coupling/checkpoint.write_checkpoint is ready; what is missing is a fluid
-                # state export/restore (U, U_n, U_nm1, phi_n, phi_nm1, dt_prev as P1 fields)
-                log.warning("checkpoint_every: checkpoints are not written yet (step %d)", k)
+                with self.timer("output"):
+                    self.write_checkpoint(run.out / CHECKPOINT_NAME)
         return {"steps": self.steps_done, "t": self.t, "grains_removed": self.removed_total}
 
     def write_snapshot(self, run) -> None:
@@ -668,6 +672,156 @@ class CoupledSimulation:
         if self.coupled and self.config.two_way:
             out["momentum_defect"] = self.ledger.defect(self.debt.sum(axis=0))
         return out
+
+    # ------------------------------------------------------------------ checkpoints
+    def write_checkpoint(self, path) -> Path:
+        """Write everything the next step depends on to ``path`` (.h5), atomically: a run
+        killed while writing keeps the previous checkpoint whole. Collective.
+
+        Stored: the fluid's states and inputs (``FluidSolver.checkpoint``); the grain state,
+        the walls (they may move), the contact list with its Gauss-Seidel warm-start impulses
+        (``GrainSolver.checkpoint``) and the grain solver's counters; the coupling's debt and
+        momentum ledger, the porosity clip counters; time, step and removed-grain counters.
+        The relaxed porosity's previous level is the fluid's ``phi``. No random generator is
+        drawn from while stepping (grains are generated before step 0), so there is no random
+        state to store.
+        """
+        from coupling.checkpoint import write_checkpoint
+
+        if not self.initialised:
+            self.initialise()
+        functions, arrays = {}, {}
+        metadata = {
+            "scene": self.scene.name,
+            "dim": self.dim,
+            "parts": self._parts(),
+            "t": self.t,
+            "steps_done": self.steps_done,
+            "removed_total": self.removed_total,
+        }
+        if self.fluid is not None:
+            fields, metadata["fluid"] = self.fluid.checkpoint()
+            functions = {f"fluid.{name}": f for name, f in fields.items()}
+        if self.state is not None:
+            solver = self.grain_solver
+            arrays |= {f"grains.{k}": v for k, v in _grain_arrays(self.state).items()}
+            arrays |= {f"walls.{k}": v for k, v in _wall_arrays(self.walls).items()}
+            arrays |= {f"contacts.{k}": v for k, v in solver.checkpoint().items()}
+            metadata["grain_solver"] = {"steps": solver.steps, "cap_hits": solver.cap_hits}
+        if self.coupled:
+            arrays["coupling.debt"] = self.debt
+            ledger = self.ledger
+            arrays["coupling.ledger"] = np.stack([ledger.fluid, ledger.grains, ledger.lost])
+            metadata["porosity"] = {
+                "clip_events": self.porosity.clip_events,
+                "clipped_volume_total": self.porosity.clipped_volume_total,
+            }
+        return write_checkpoint(
+            path,
+            functions=functions,
+            arrays=arrays,
+            metadata=metadata,
+            domain=self.domain,
+            comm=self.comm,
+        )
+
+    def restore(self, path) -> "CoupledSimulation":
+        """Go on from the checkpoint at ``path``, written by ``write_checkpoint`` for this scene
+        (on any number of ranks): stepping on gives what the stopped run would have given.
+        Call it instead of, or after, ``initialise``. Collective; returns self.
+
+        Raises:
+            FileNotFoundError: no such file.
+            ValueError: not a checkpoint, of another mesh, or of a scene with other parts.
+        """
+        from coupling.checkpoint import read_checkpoint
+
+        if not self.initialised:
+            self._build(("mesh", "fluid"))
+        fields = {}
+        if self.fluid is not None:
+            fields = self.fluid.checkpoint()[0]
+        stored = {f"fluid.{name}": f for name, f in fields.items()}
+        arrays, metadata = read_checkpoint(path, functions=stored, comm=self.comm)
+        if metadata.get("parts") != self._parts() or metadata.get("dim") != self.dim:
+            raise ValueError(
+                f"checkpoint: {str(path)!r} holds a {metadata.get('dim')}D scene with "
+                f"{metadata.get('parts')}, not this {self.dim}D one with {self._parts()}"
+            )
+        grains = _prefixed(arrays, "grains.")
+        if self.scene.grains is not None:
+            from grains.state import GrainState
+
+            state = GrainState(**grains)
+            walls = _walls_from(_prefixed(arrays, "walls."), self.dim)
+            if self.initialised:
+                self._adopt_grains(state, walls)
+            else:
+                self._initial_grains, self._initial_walls = state, walls
+        if not self.initialised:
+            self._build(BUILD_STEPS[2:])
+            self.initialised = True
+        if self.fluid is not None:
+            self.fluid.restore(fields, metadata["fluid"])
+        if self.state is not None:
+            self.grain_solver.restore(_prefixed(arrays, "contacts."))
+            self.grain_solver.steps = int(metadata["grain_solver"]["steps"])
+            self.grain_solver.cap_hits = int(metadata["grain_solver"]["cap_hits"])
+        if self.coupled:
+            self.debt = np.array(arrays["coupling.debt"], dtype=np.float64)
+            self.ledger.fluid, self.ledger.grains, self.ledger.lost = (
+                np.array(row, dtype=np.float64) for row in arrays["coupling.ledger"]
+            )
+            self.porosity.clip_events = int(metadata["porosity"]["clip_events"])
+            self.porosity.clipped_volume_total = float(metadata["porosity"]["clipped_volume_total"])
+        self.t = float(metadata["t"])
+        self.steps_done = int(metadata["steps_done"])
+        self.removed_total = int(metadata["removed_total"])
+        self.fluid_at_grains = None
+        log.info("restored %s at step %d, t = %.6g s", path, self.steps_done, self.t)
+        return self
+
+    def _parts(self) -> list[str]:
+        return [name for name in ("fluid", "grains", "coupling") if getattr(self.scene, name)]
+
+    def _adopt_grains(self, state, walls) -> None:
+        """Replace the grains and walls of an initialised simulation (a restore)."""
+        from grains.solver import GrainSolver
+
+        self.state, self.walls = state, walls
+        self.grain_solver = GrainSolver(state, self.scene.grains, walls, gravity=self.scene.gravity)
+        if self.coupled:
+            from coupling.porosity import grain_volume
+
+            self.grain_volume = grain_volume(state.r, self.dim)
+            self.debt = np.zeros((state.n, self.dim))
+            self.locator.reset()
+            self.location = self.locator.locate(state.x)
+            self._refuse_outside(self.location)
+
+
+_GRAIN_FIELDS = ("x", "v", "omega", "r", "m", "inertia", "material", "fixed", "angle")
+_WALL_FIELDS = ("facets", "planes", "velocity", "material", "tag")
+
+
+def _grain_arrays(state) -> dict[str, np.ndarray]:
+    return {k: getattr(state, k) for k in _GRAIN_FIELDS if getattr(state, k) is not None}
+
+
+def _wall_arrays(walls) -> dict[str, np.ndarray]:
+    return {k: getattr(walls, k) for k in _WALL_FIELDS}
+
+
+def _walls_from(arrays: dict[str, np.ndarray], dim: int):
+    from grains.walls import Walls
+
+    walls = Walls(dim, *(arrays[k] for k in _WALL_FIELDS))
+    walls.planes[:] = arrays["planes"]  # as stored: not normalised a second time
+    return walls
+
+
+def _prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
+    return {k.removeprefix(prefix): v for k, v in arrays.items() if k.startswith(prefix)}
 
 
 def _held_anywhere(location) -> np.ndarray:

@@ -28,6 +28,9 @@ from fluid.stabilisation import advective_rate
 
 log = logging.getLogger(__name__)
 
+#: the fields the coupling fills in place, stored by ``FluidSolver.checkpoint``
+_INPUTS = ("phi", "phi_n", "phi_nm1", "load", "drag", "grain_velocity")
+
 _REASONS = {
     getattr(PETSc.SNES.ConvergedReason, k): k
     for k in dir(PETSc.SNES.ConvergedReason)
@@ -210,6 +213,7 @@ class FluidSolver:
             hydrostatic=None if self.hydrostatic is None else self.hydrostatic.p_h,
         )
         self.terms = build_terms(inputs)
+        self._cellwise = inputs.cellwise  # DG0 tau and YZbeta, refreshed before each attempt
         self._build_snes(residual(self.terms))
         self._build_diagnostics()
         self._update_views()
@@ -344,6 +348,66 @@ class FluidSolver:
         self.U_nm1.x.array[:] = self.U.x.array
         self._update_views()
 
+    # ----------------------------------------------------------------- restart
+    def checkpoint(self) -> tuple[dict[str, dolfinx.fem.Function], dict]:
+        """Everything the next ``step`` depends on, as P1 fields and JSON-ready scalars.
+
+        Fields (new copies on the collapsed P1 spaces, named): the states ``U``, ``U_n``,
+        ``U_nm1`` split into ``*_v`` (m/s), ``*_p`` (the reduced pressure p - p_h, Pa) and,
+        with two fluids, ``*_a``; ``phi``, ``phi_n``, ``phi_nm1``; the coupling's inputs
+        ``load`` (N), ``drag`` (kg m^-3 s^-1) and ``grain_velocity`` (m/s). Scalars: ``t`` (s),
+        ``steps_done``, ``dt_prev`` (s, None before the first step: BDF2 restarts with its
+        variable-step weights). The hydrostatic p_h is not stored: it is always the one of
+        ``U_nm1``'s concentration (each attempt computes it from the state it starts from,
+        which an accepted step shifts to ``U_nm1``), and ``restore`` recomputes it.
+        Values at nodes, not dofs: ``coupling.checkpoint`` writes them in a rank-independent
+        order.
+        """
+        fields = {}
+        for name, U, index in self._state_parts():
+            f = dolfinx.fem.Function(self._spaces[index], name=name)
+            f.x.array[:] = U.x.array[self._maps[index]]
+            fields[name] = f
+        for name in _INPUTS:
+            source = getattr(self, name)
+            f = dolfinx.fem.Function(source.function_space, name=name)
+            f.x.array[:] = source.x.array
+            fields[name] = f
+        scalars = {"t": self.t, "steps_done": self.steps_done, "dt_prev": self._dt_prev}
+        return fields, scalars
+
+    def restore(self, fields: dict[str, dolfinx.fem.Function], scalars: dict) -> None:
+        """Continue from what ``checkpoint`` returned (its fields may have been written and
+        read back on another partition of the same mesh). Collective."""
+        parts = list(self._state_parts())
+        missing = {name for name, _, _ in parts} | set(_INPUTS)
+        missing -= set(fields)
+        if missing:
+            raise ValueError(f"fields: missing {sorted(missing)}")
+        for name, U, index in parts:
+            U.x.array[self._maps[index]] = fields[name].x.array
+        for name in _INPUTS:
+            getattr(self, name).x.array[:] = fields[name].x.array
+        self.t = float(scalars["t"])
+        self.steps_done = int(scalars["steps_done"])
+        dt_prev = scalars["dt_prev"]
+        self._dt_prev = None if dt_prev is None else float(dt_prev)
+        self.time.value = self.t
+        for update in self.boundary.updates:
+            update(self.t)
+        if self.config.two_fluids:  # p_h of U_nm1's concentration (see checkpoint)
+            current = self.U_n.x.array.copy()
+            self.U_n.x.array[:] = self.U_nm1.x.array
+            self._update_hydrostatic()
+            self.U_n.x.array[:] = current
+        self._update_views()
+
+    def _state_parts(self):
+        """(field name, mixed state, sub-space index) of every part of U, U_n and U_nm1."""
+        for level, U in (("U", self.U), ("U_n", self.U_n), ("U_nm1", self.U_nm1)):
+            for index, part in enumerate(("v", "p", "a")[: len(self._spaces)]):
+                yield f"{level}_{part}", U, index
+
     def _update_hydrostatic(self):
         if getattr(self, "hydrostatic", None) is None:
             return
@@ -422,6 +486,8 @@ class FluidSolver:
         self.U.x.array[:] = self.U_n.x.array
         if self.config.two_fluids:
             self._update_hydrostatic()
+        if self._cellwise is not None:
+            self._cellwise.update()
         apply_options(self._options)
         try:
             self.problem.solve()

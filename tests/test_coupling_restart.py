@@ -1,0 +1,201 @@
+"""Coupled restart: N + N steps in one run equal N steps, a checkpoint, a new simulation restored
+from it, N steps (fluid states, grains with their warm-start impulses, coupling debt and
+counters); checkpoints written by ``CoupledSimulation.run`` every ``output.checkpoint_every``
+steps; a checkpoint of another scene is refused; dry grains restart too.
+
+Serially the restarted run is bitwise the uninterrupted one. On 2 ranks MUMPS is not bitwise
+reproducible from run to run (its dynamic scheduling of the parallel fronts: two identical
+uninterrupted 2-rank runs of the two-fluid scene already differ by ~1e-13 Pa after one step,
+measured), so there the fields must agree to 1e-10 of their size and the grains to 1e-10 of
+their scale.
+"""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+import meshes
+from coupling.coupled import CHECKPOINT_NAME, CoupledSimulation, CouplingConfig
+from coupling.outputs import Run
+from coupling.scene import OutputConfig, Scene, TimeConfig
+from fluid import BoundaryCondition, FluidConfig, Phase
+from fluid.config import TimeScheme
+from grains.config import GrainsConfig, Material
+from grains.state import GrainState
+
+L = 0.02  # m
+WATER = Phase("water", 1000.0, 1e-3)
+AIR = Phase("air", 1.2, 1.8e-5)
+N = 5  # steps before and after the checkpoint
+
+
+def _scene(fluids: int = 1, *, coupled: bool = True, steps: int = 2 * N, every: int = 0):
+    bcs = {n: BoundaryCondition("no_slip") for n in ("bottom", "left", "right", "top")}
+    fluid = FluidConfig(
+        phases=(WATER, AIR)[:fluids],
+        boundaries=bcs,
+        time=TimeScheme(scheme="bdf2"),  # U_nm1 and the previous dt matter
+        initial_concentration="y < 0.015" if fluids == 2 else "1",
+    )
+    return Scene(
+        name="restart",
+        dim=2,
+        mesh=meshes.MeshSpec(dim=2, size=(L, L), cell_size=2.5e-3) if coupled else None,
+        fluid=fluid if coupled else None,
+        grains=GrainsConfig(materials=(Material(density=2500.0),)),
+        coupling=CouplingConfig() if coupled else None,
+        time=TimeConfig(dt=1e-3, t_end=steps * 1e-3, grain_substeps=2),
+        output=OutputConfig(checkpoint_every=every, fields=False, grains=False),
+    )
+
+
+def _grains() -> GrainState:
+    """A row on the floor and a row settling onto it: contacts with warm-start impulses."""
+    r, n = 3e-4, 8
+    floor = np.c_[np.linspace(0.2 * L, 0.8 * L, n), np.full(n, r)]
+    rng = np.random.default_rng(5)
+    above = np.c_[floor[:, 0] + rng.uniform(-1e-4, 1e-4, n), np.full(n, 3 * r + 1e-5)]
+    return GrainState.from_radii(np.r_[floor, above], r, 2500.0)
+
+
+def _walls_for_dry_grains():
+    from grains.walls import Walls
+
+    return Walls.from_planes(np.array([[0.0, 0.0], [0.0, 0.0]]), np.array([[0, 1.0], [1.0, 0]]))
+
+
+def _fluid_arrays(sim) -> dict[str, np.ndarray]:
+    """Every state and input array of the fluid, gathered (owned dofs, rank order)."""
+    fluid, comm = sim.fluid, sim.comm
+    out = {}
+    for name in ("U", "U_n", "U_nm1", "phi", "phi_n", "load", "drag", "grain_velocity", "p"):
+        f = getattr(fluid, name)
+        index_map, bs = f.function_space.dofmap.index_map, f.function_space.dofmap.bs
+        out[name] = np.concatenate(comm.allgather(f.x.array[: index_map.size_local * bs]))
+    if fluid.hydrostatic is not None:
+        p_h = fluid.hydrostatic.p_h
+        n = p_h.function_space.dofmap.index_map.size_local
+        out["p_h"] = np.concatenate(comm.allgather(p_h.x.array[:n]))
+    return out
+
+
+def _differences(a, b) -> dict[str, float]:
+    """Max differences between two simulations (global: the same on every rank), relative to
+    each quantity's size (absolute where it is 0)."""
+    pairs = {
+        "x": (a.state.x, b.state.x),
+        "v": (a.state.v, b.state.v),
+        "omega": (a.state.omega, b.state.omega),
+        "impulse": (
+            a.grain_solver.checkpoint()["contact_impulse"],
+            b.grain_solver.checkpoint()["contact_impulse"],
+        ),
+    }
+    if a.fluid is not None:
+        fa, fb = _fluid_arrays(a), _fluid_arrays(b)
+        pairs |= {name: (fa[name], fb[name]) for name in fa}
+        pairs["debt"] = (a.debt, b.debt)
+        pairs["ledger"] = (
+            np.r_[a.ledger.fluid, a.ledger.grains],
+            np.r_[b.ledger.fluid, b.ledger.grains],
+        )
+    out = {}
+    for name, (x, y) in pairs.items():
+        assert x.shape == y.shape, name
+        scale = max(float(np.abs(x).max(initial=0.0)), 1e-300)
+        out[name] = float(np.abs(x - y).max(initial=0.0)) / scale
+    return out
+
+
+def _assert_close(saved: dict, restored: dict, comm):
+    tolerance = 0.0 if comm.size == 1 else 1e-10  # see the module docstring
+    for name, values in saved.items():
+        scale = max(float(np.abs(values).max(initial=0.0)), 1e-300)
+        assert np.abs(restored[name] - values).max(initial=0.0) <= tolerance * scale, name
+
+
+def _assert_same(a, b, label: str):
+    assert (a.t, a.steps_done) == (b.t, b.steps_done)
+    diff = _differences(a, b)
+    worst = max(diff.values())
+    if a.comm.rank == 0:
+        print(f"\n{label} on {a.comm.size} rank(s): worst relative difference {worst:.2e} {diff}")
+    tolerance = 0.0 if a.comm.size == 1 else 1e-10  # see the module docstring
+    assert worst <= tolerance, diff
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("fluids", [1, 2], ids=["one_fluid", "two_fluids"])
+def test_restart_continues_the_run(fluids, mpi_tmp_path):
+    comm = MPI.COMM_WORLD
+    whole = CoupledSimulation(_scene(fluids), comm, grains=_grains()).initialise()
+    for _ in range(N):
+        whole.step()
+    path = whole.write_checkpoint(mpi_tmp_path / "c.h5")
+    saved = _fluid_arrays(whole)
+    for _ in range(N):
+        whole.step()
+    assert np.abs(whole.grain_solver.checkpoint()["contact_impulse"]).max() > 0
+    assert whole.fluid.max_speed() > 1e-6  # the grains stirred the fluid
+    assert np.abs(whole.debt).max() > 0
+    # a fresh simulation restored instead of initialised (its own grains are ignored)
+    restarted = CoupledSimulation(_scene(fluids), comm, grains=_grains()).restore(path)
+    assert restarted.steps_done == N and restarted.fluid.steps_done == N
+    # the fields as they were, the lagged hydrostatic pressure and the output p included
+    _assert_close(saved, _fluid_arrays(restarted), comm)
+    for _ in range(N):
+        restarted.step()
+    _assert_same(whole, restarted, f"{fluids} fluid(s), restored fresh")
+    # an initialised one (as the demos build it) restored afterwards
+    later = CoupledSimulation(_scene(fluids), comm, grains=_grains()).initialise().restore(path)
+    for _ in range(N):
+        later.step()
+    _assert_same(whole, later, f"{fluids} fluid(s), restored after initialise")
+
+
+@pytest.mark.mpi
+def test_run_writes_checkpoints_and_a_restored_run_finishes_it(mpi_tmp_path):
+    comm = MPI.COMM_WORLD
+    scene = _scene(every=3, steps=2 * N)
+    whole = CoupledSimulation(scene, comm, grains=_grains())
+    whole.run(Run(scene, mpi_tmp_path / "whole", comm))
+    first = CoupledSimulation(scene.replace(time=TimeConfig(dt=1e-3, t_end=7e-3, grain_substeps=2)),
+                              comm, grains=_grains())  # fmt: skip
+    first.run(Run(first.scene, mpi_tmp_path / "first", comm))
+    path = mpi_tmp_path / "first" / CHECKPOINT_NAME
+    assert path.is_file() and not path.with_name(CHECKPOINT_NAME + ".tmp").exists()
+    second = CoupledSimulation(scene, comm, grains=_grains()).restore(path)
+    assert second.steps_done == 6  # the last multiple of checkpoint_every before step 7
+    summary = second.run(Run(scene, mpi_tmp_path / "second", comm))
+    assert summary["steps"] == 2 * N
+    _assert_same(whole, second, "run, checkpoint_every = 3")
+
+
+@pytest.mark.mpi
+def test_a_checkpoint_of_another_scene_is_refused(mpi_tmp_path):
+    comm = MPI.COMM_WORLD
+    sim = CoupledSimulation(_scene(), comm, grains=_grains()).initialise()
+    sim.step()
+    path = sim.write_checkpoint(mpi_tmp_path / "c.h5")
+    dry = _scene(coupled=False)
+    with pytest.raises(ValueError, match="holds a 2D scene with"):
+        CoupledSimulation(dry, comm, grains=_grains(), walls=_walls_for_dry_grains()).restore(path)
+    finer = _scene()
+    finer = finer.replace(mesh=meshes.MeshSpec(dim=2, size=(L, L), cell_size=2e-3))
+    with pytest.raises(ValueError, match="another mesh"):
+        CoupledSimulation(finer, comm, grains=_grains()).restore(path)
+
+
+def test_dry_grains_restart(tmp_path):
+    scene = _scene(coupled=False)
+    whole = CoupledSimulation(scene, grains=_grains(), walls=_walls_for_dry_grains()).initialise()
+    for _ in range(N):
+        whole.step()
+    path = whole.write_checkpoint(tmp_path / "c.h5")
+    for _ in range(N):
+        whole.step()
+    restarted = CoupledSimulation(scene, grains=_grains()).restore(path)
+    assert restarted.walls.count == 2  # the stored walls, not the scene's (none)
+    for _ in range(N):
+        restarted.step()
+    _assert_same(whole, restarted, "dry grains")

@@ -136,6 +136,9 @@ class Stabilisation:
         backflow: convective backflow stabilisation on outlets.
         tau_dt_floor: lower bound, s, of the dt used inside tau_p, tau_s and tau_a (0: none).
             tau ~ dt/2 for tiny dt; a floor keeps PSPG effective (Hsu et al. 2010).
+        cellwise: tau_p, tau_c, tau_a and the YZbeta viscosity are averaged over each cell once
+            per step (DG0) rather than evaluated at every quadrature point of every Newton
+            iteration (False: the quadrature-point expressions; a slower reference).
     """
 
     pspg: bool = True
@@ -147,6 +150,7 @@ class Stabilisation:
     dc_scale: float = 2.0
     backflow: bool = True
     tau_dt_floor: float = 0.0
+    cellwise: bool = True
 
     def __post_init__(self):
         if not (math.isfinite(self.dc_scale) and self.dc_scale >= 0):

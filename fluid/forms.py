@@ -61,7 +61,7 @@ from dataclasses import dataclass, field
 import ufl
 
 from fluid.config import FluidConfig
-from fluid.stabilisation import tau_parameters
+from fluid.stabilisation import CellwiseParameters, tau_parameters
 
 
 @dataclass
@@ -90,6 +90,9 @@ class FormInputs:
     open_boundaries: list = field(default_factory=list)  # (ds, a_in)
     outlets: list = field(default_factory=list)  # (ds, pressure Constant)
     source_degree: int = 4
+    #: set by build_terms with ``stabilisation.cellwise``: the DG0 parameters, whose
+    #: ``update()`` the solver calls before each attempt (after setting dt and the states)
+    cellwise: CellwiseParameters | None = None
 
 
 def split(config: FluidConfig, U):
@@ -125,6 +128,17 @@ def build_terms(f: FormInputs) -> dict[str, ufl.Form]:
     tau_ps, tau_c, tau_a = tau_parameters(
         mesh, u=u_prev, nu=mu_n / rho_n, beta=f.mixture.beta, dt=f.dt, dt_floor=stab.tau_dt_floor
     )
+    lagged = {"tau_ps": tau_ps, "tau_c": tau_c}
+    if a is not None:
+        lagged["tau_a"] = tau_a
+        if stab.discontinuity_capturing:
+            lagged["nu_dc"] = _yz_beta_viscosity(f, mesh, a_n, a_nm1, v_n, phi_n, phi_nm1)
+    if stab.cellwise:
+        f.cellwise = CellwiseParameters(mesh, lagged, deg)
+        f.cellwise.update()
+        lagged = f.cellwise.fields
+    tau_ps, tau_c = lagged["tau_ps"], lagged["tau_c"]
+    tau_a = lagged.get("tau_a")
     g = f.gravity
     zero = ufl.as_ufl(0.0)
     s_m = f.mass_source if f.mass_source is not None else zero
@@ -203,19 +217,25 @@ def build_terms(f: FormInputs) -> dict[str, ufl.Form]:
     if stab.concentration_supg:
         terms["concentration.supg"] = tau_a * R_a * ufl.inner(u, ufl.grad(b)) * dx
     if stab.discontinuity_capturing:
-        # YZbeta (Tezduyar 2003) with Y = 1, averaged over beta = 1 and beta = 2; the viscosity
-        # is lagged (from the previous step's residual) so that Newton stays quadratic
-        h = ufl.CellDiameter(mesh)
-        grad_n = ufl.grad(a_n)
-        grad_norm = ufl.sqrt(ufl.inner(grad_n, grad_n) + 1e-12 / h**2)
-        residual_n = abs((aphi_n - aphi_nm1) / f.dt + ufl.div(a_n * v_n) - s_a) / phi_n
-        nu_dc = 0.5 * (residual_n * h / (2 * grad_norm) + residual_n * (h / 2) ** 2)
-        # a sharpness sensor: on for fronts (a jumps by more than ~0.1 across a cell), off as
-        # a smooth field is resolved (it vanishes like h^2), so that convergence rates survive
-        jump2 = ufl.inner(grad_n, grad_n) * h**2
-        nu_dc = nu_dc * jump2 / (jump2 + 0.01)
-        terms["concentration.dc"] = stab.dc_scale * nu_dc * ufl.inner(ufl.grad(a), ufl.grad(b)) * dx
+        terms["concentration.dc"] = (
+            stab.dc_scale * lagged["nu_dc"] * ufl.inner(ufl.grad(a), ufl.grad(b)) * dx
+        )
     return terms
+
+
+def _yz_beta_viscosity(f: FormInputs, mesh, a_n, a_nm1, v_n, phi_n, phi_nm1):
+    """YZbeta (Tezduyar 2003) with Y = 1, averaged over beta = 1 and beta = 2, m^2/s; lagged
+    (from the previous step's residual) so that Newton stays quadratic."""
+    h = ufl.CellDiameter(mesh)
+    s_a = f.concentration_source if f.concentration_source is not None else ufl.as_ufl(0.0)
+    grad_n = ufl.grad(a_n)
+    grad_norm = ufl.sqrt(ufl.inner(grad_n, grad_n) + 1e-12 / h**2)
+    residual_n = abs((a_n * phi_n - a_nm1 * phi_nm1) / f.dt + ufl.div(a_n * v_n) - s_a) / phi_n
+    nu_dc = 0.5 * (residual_n * h / (2 * grad_norm) + residual_n * (h / 2) ** 2)
+    # a sharpness sensor: on for fronts (a jumps by more than ~0.1 across a cell), off as a
+    # smooth field is resolved (it vanishes like h^2), so that convergence rates survive
+    jump2 = ufl.inner(grad_n, grad_n) * h**2
+    return nu_dc * jump2 / (jump2 + 0.01)
 
 
 def residual(terms: dict[str, ufl.Form]) -> ufl.Form:

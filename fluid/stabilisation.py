@@ -8,8 +8,14 @@ u = v / phi is the interstitial velocity, h the cell diameter, and 2|u|/h_UGN = 
 the inverse advective time across the cell along u (computed from the inverse Jacobian of the
 P1 map, so no division by |u|). The parameters are evaluated with the previous step's fields:
 they do not enter the Newton linearisation, which keeps the Jacobian cheap and exact.
+
+With ``stabilisation.cellwise`` (default) every lagged parameter is averaged once per attempt
+over each cell into a DG0 field (``CellwiseParameters``): the classical per-element tau,
+and the residual and Jacobian kernels read one value per cell instead of re-evaluating the
+expressions at each quadrature point of each Newton iteration.
 """
 
+import dolfinx
 import ufl
 
 
@@ -32,3 +38,36 @@ def tau_parameters(mesh, *, u, nu, beta, dt, dt_floor: float):
     tau_c = h * speed * ufl.min_value(h * speed / (6 * nu), 0.5)
     tau_a = ((2 / dt_tau) ** 2 + rate**2 + (4 * beta / h**2) ** 2) ** -0.5
     return tau_ps, tau_c, tau_a
+
+
+class CellwiseParameters:
+    """Cell averages (DG0) of lagged UFL expressions, refreshed by ``update()``.
+
+    The average over each cell (at the forms' quadrature degree) rather than the centroid
+    value: the YZbeta viscosity holds |R|, whose centroid value vanishes wherever the residual
+    changes sign inside the cell (measured: the dam-break undershoot doubled with centroids).
+    ``fields[name]`` is the UFL view of one parameter (a component of one vector DG0 Function),
+    to use in the forms in place of its expression.
+    """
+
+    def __init__(self, mesh, expressions: dict[str, ufl.core.expr.Expr], quadrature_degree: int):
+        names = list(expressions)
+        space = dolfinx.fem.functionspace(mesh, ("DG", 0, (len(names),)))
+        self.values = dolfinx.fem.Function(space, name="stabilisation_parameters")
+        w = ufl.TestFunction(space)
+        dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree})
+        vector = ufl.as_vector([expressions[name] for name in names])
+        self._integrals = dolfinx.fem.form(ufl.inner(vector, w) * dx)
+        ones = ufl.as_vector([1.0] * len(names))
+        volumes = dolfinx.fem.assemble_vector(dolfinx.fem.form(ufl.inner(ones, w) * dx)).array
+        owned = space.dofmap.index_map.size_local * space.dofmap.index_map_bs
+        self._owned = owned
+        self._inverse_volume = 1.0 / volumes[:owned]
+        self.fields = {name: self.values[i] for i, name in enumerate(names)}
+
+    def update(self) -> None:
+        """Average the expressions with the current values of their inputs (collective)."""
+        integrals = dolfinx.fem.assemble_vector(self._integrals).array
+        n = self._owned
+        self.values.x.array[:n] = integrals[:n] * self._inverse_volume
+        self.values.x.scatter_forward()

@@ -38,11 +38,25 @@ FRICTION = 0.3
 
 CASES = [  # (name, dim, grains across, layers, steps)
     ("2d_2400", 2, (80,), 30, 200),
-    ("2d_10000", 2, (100,), 100, 100),
-    ("2d_100000", 2, (400,), 250, 20),
+    ("2d_10000", 2, (100,), 100, 40),
+    # 100 layers, not 250: Gauss-Seidel sweeps per step grow as layers^2 (see the notes)
+    ("2d_100000", 2, (1000,), 100, 5),
     ("3d_12000", 3, (20, 20), 30, 50),
 ]
 QUICK = [("2d_2400", 2, (80,), 30, 40)]
+# same packing and steps, several tolerances: accuracy (overlap, grain speeds) against cost
+ACCURACY = ("2d_2400", (80,), 30, 40, (5e-6, 2e-5, 1e-4), (1e-8, 1e-9))
+NOTES = (
+    "Packings: a compact square lattice settling under gravity (MigFlow's depot scene without "
+    "fluid), not a random deposit. Accuracy is measured identically for both codes: the final "
+    "largest overlap (pairs and walls) over r, and the rms and largest grain speeds after each "
+    "step, averaged over the timed steps (the exact answer for this bed at rest is 0). The "
+    "first step (cold start, and numba loading for sparge) is not timed, in both codes. "
+    "MigFlow's stopping rule (read from the disassembly of libscontact2.so): a FIFO of "
+    "contacts, each solved contact whose relative velocity changed by tol/dt or more queues "
+    "the contacts of its two bodies, stop when the queue is empty (cap 2000 x contacts); "
+    "sparge's: a full sweep in which no contact changed by tol/dt or more."
+)
 
 
 def lattice(across, layers):
@@ -78,12 +92,12 @@ def max_overlap(x, lo, hi):
     return float(max(0.0, -gap.min(initial=0.0), -(wall_gap - RADIUS).min(initial=0.0)))
 
 
-def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT):
+def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=20000):
     dim = x.shape[1]
     st = GrainState.from_radii(x, RADIUS, DENSITY)
     config = GrainsConfig(
         contact=ContactConfig(friction=FRICTION, alert_distance=RADIUS),
-        gauss_seidel=GaussSeidelConfig(tolerance=tolerance, max_iterations=20000),
+        gauss_seidel=GaussSeidelConfig(tolerance=tolerance, max_iterations=max_iterations),
     )
     g = np.zeros(dim)
     g[-1] = -9.81
@@ -109,6 +123,7 @@ def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT):
     a = np.array(rows, float)
     return {
         "tolerance_m_per_s": tolerance,
+        "max_sweeps": max_iterations,
         "time_per_step_s": float(a[:, 0].mean()),
         "time_gauss_seidel_per_step_s": float(a[:, 1].mean()),
         "median_time_contacts_per_step_s": float(np.median(a[:, 1] + a[:, 6])),
@@ -207,6 +222,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="2,400 disks, 40 steps")
     ap.add_argument("--no-migflow", action="store_true", help="skip the MigFlow comparison")
     ap.add_argument("--out", default=str(HERE / "results" / "grains_step.json"))
+    ap.add_argument("--cases", default="", help="comma-separated case names (default: all)")
+    ap.add_argument("--no-accuracy", action="store_true", help="skip the tolerance comparison")
     args = ap.parse_args(argv)
     py, reason = (None, "--no-migflow") if args.no_migflow else migflow_python()
     results = {
@@ -218,9 +235,16 @@ def main(argv=None):
         "migflow_tol_m": TOL_DISTANCE,
         "friction": FRICTION,
         "radius_m": RADIUS,
+        "notes": NOTES,
+        "load_average_start": os.getloadavg(),
         "cases": {},
     }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    chosen = set(args.cases.split(",")) if args.cases else None
     for name, dim, across, layers, steps in QUICK if args.quick else CASES:
+        if chosen is not None and name not in chosen:
+            continue
         x, lo, hi = lattice(across, layers)
         t0 = time.perf_counter()
         case = {
@@ -240,12 +264,39 @@ def main(argv=None):
         else:
             case["migflow"] = {"skipped": reason}
         case["wall_s"] = time.perf_counter() - t0
+        case["load_average"] = os.getloadavg()
         results["cases"][name] = case
         print(name, json.dumps(case, indent=1), flush=True)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=2))
+    if not (args.quick or args.no_accuracy):
+        results["accuracy"] = accuracy(py)
+        print("accuracy", json.dumps(results["accuracy"], indent=1), flush=True)
     out.write_text(json.dumps(results, indent=2))
     print("wrote", out)
+
+
+def accuracy(py):
+    """Both codes on one packing at several tolerances (velocity tolerances for sparge,
+    distance tolerances for MigFlow: tol / dt is the same velocity)."""
+    name, across, layers, steps, sparge_tols, migflow_tols = ACCURACY
+    x, lo, hi = lattice(across, layers)
+    keys = (
+        "median_time_contacts_per_step_s",
+        "full_sweeps_per_step",
+        "cap_hits",
+        "final_max_overlap_over_r",
+        "mean_rms_speed_m_per_s",
+        "mean_max_speed_m_per_s",
+    )
+    res = {"case": name, "steps": steps, "sparge": [], "migflow": []}
+    for tol in sparge_tols:
+        r = run_sparge(x, lo, hi, steps, tol)
+        res["sparge"].append({"tolerance_m_per_s": tol} | {k: r[k] for k in keys})
+    if py is not None:
+        for tol in migflow_tols:
+            res["migflow"].append(run_migflow(py, x, lo, hi, steps, tol))
+    res["load_average"] = os.getloadavg()
+    return res
 
 
 if __name__ == "__main__":

@@ -61,7 +61,7 @@ class GaussSeidelConfig:
     """Stopping rule of the nonlinear Gauss–Seidel iteration.
 
     ``tolerance`` (m/s): the sweep stops when no contact changed its relative velocity by more
-    than this. ``max_iterations``: the cap; hitting it is counted and logged.
+    than this. ``max_iterations``: the cap on full sweeps; hitting it is counted and logged.
     """
 
     tolerance: float = 1e-6

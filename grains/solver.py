@@ -32,7 +32,7 @@ log = logging.getLogger("grains")
 @dataclass(frozen=True)
 class StepStats:
     """What one step did. ``residual`` [m/s]: the largest relative-velocity change of the last
-    full sweep; ``solves``: local contact solves done (skipped contacts not counted);
+    full sweep; ``iterations``: full sweeps; ``solves``: local contact solves done;
     ``cap_hit`` is True when the iteration stopped at the cap without converging."""
 
     iterations: int
@@ -314,9 +314,8 @@ class GrainSolver:
         if cap_hit:
             self.cap_hits += 1
             log.warning(
-                "Gauss-Seidel hit its cap (%d sweeps of work, %d full) with residual %.3g m/s >= "
+                "Gauss-Seidel hit its cap (%d sweeps) with residual %.3g m/s >= "
                 "%.3g, step %d, %d so far",
-                self.max_iterations,
                 iterations,
                 residual,
                 self.tolerance,

@@ -1,18 +1,22 @@
 """The command line shared by every demo, the same under ``mpiexec -n N``.
 
     python demos/NAME.py [--quick] [--out DIR] [--set dotted.key=value ...]
-                         [--scene FILE.toml] [--print-scene]
+                         [--scene FILE.toml] [--print-scene] [--restart CHECKPOINT.h5]
 
 A demo supplies its ``Case`` dataclass (its physical parameters), ``build_scene(case, quick)``
 that derives the whole scene from the case, and ``simulate(scene, run) -> summary``. ``--set
 case.X=...`` changes the case before the scene is derived from it; any other ``--set`` changes
 the derived scene afterwards. ``--scene FILE.toml`` takes a saved scene as it is (``--set``
 still applies). Values use TOML syntax: ``1e-3``, ``true``, ``[0.1, 0.2]``, ``"text"``;
-``none`` removes a key (an optional section or value).
+``none`` removes a key (an optional section or value). ``--restart`` goes on from a checkpoint
+of the same scene (``output.checkpoint_every``; copied into the new run folder as
+``restart.h5``): ``CoupledSimulation.run`` finds it as ``run.restart_from``.
 """
 
 import argparse
 import logging
+import os
+import shutil
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -40,6 +44,13 @@ def parser(description: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--scene", type=Path, default=None, help="run a saved scene (TOML)")
     p.add_argument(
         "--print-scene", action="store_true", help="print the effective scene as TOML and exit"
+    )
+    p.add_argument(
+        "--restart",
+        type=Path,
+        default=None,
+        metavar="CHECKPOINT.h5",
+        help="go on from a checkpoint of the same scene (see output.checkpoint_every)",
     )
     return p
 
@@ -130,12 +141,41 @@ def demo_main(
             print(scene_to_toml(scene), end="")
         return None
     out = args.out or Path("out") / (scene.name + ("-quick" if args.quick else ""))
+    if args.restart is not None and not args.restart.is_file():
+        if comm.rank == 0:
+            print(
+                f"sparge: error: --restart: {str(args.restart)!r} does not exist", file=sys.stderr
+            )
+        raise SystemExit(2)
+    held = _hold_checkpoint(args.restart, out, comm) if args.restart is not None else None
     run = Run(scene, out, comm)
+    run.restart_from = _into_run(held, run) if held is not None else None
     log.info("scene %s: %s, %d rank(s); outputs in %s", scene.name, _physics(scene), comm.size, out)
     summary = run.finish(simulate(scene, run))
+    if run.restart_from is not None:
+        log.warning("--restart: this demo does not step through CoupledSimulation.run: ignored")
     if comm.rank == 0:
         print(f"sparge: {scene.name} finished; outputs in {run.out.resolve()}")
     return summary
+
+
+def _hold_checkpoint(path: Path, out: Path, comm: MPI.Comm) -> Path:
+    """A copy of the checkpoint beside ``out`` (which the new run moves aside). Collective."""
+    held = out.with_name(out.name + ".restart.h5")
+    if comm.rank == 0:
+        held.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(path, held)
+    comm.barrier()
+    return held
+
+
+def _into_run(held: Path, run: Run) -> Path:
+    """The held checkpoint moved into the run folder as restart.h5. Collective."""
+    path = run.out / "restart.h5"
+    if run.comm.rank == 0:
+        os.replace(held, path)
+    run.comm.barrier()
+    return path
 
 
 def _physics(scene: Scene) -> str:

@@ -622,9 +622,14 @@ class CoupledSimulation:
         """Step to ``scene.time.t_end``, writing through ``run`` (a coupling.outputs.Run) if
         given, with a checkpoint ``run.out / CHECKPOINT_NAME`` every ``output.checkpoint_every``
         steps; ``on_step(sim, stats)`` is called after every step. A restored simulation goes
-        on from its step. Returns a small summary."""
+        on from its step; so does one whose ``run.restart_from`` names a checkpoint (the demos'
+        ``--restart``). Returns a small summary."""
         if run is not None:
             self.timer = run.timer
+            restart = getattr(run, "restart_from", None)  # --restart on the command line
+            if restart is not None:
+                self.restore(restart)
+                run.restart_from = None
         if not self.initialised:
             self.initialise()
         out = self.scene.output

@@ -199,3 +199,36 @@ def test_dry_grains_restart(tmp_path):
     for _ in range(N):
         restarted.step()
     _assert_same(whole, restarted, "dry grains")
+
+
+def test_demo_command_line_restart(tmp_path):
+    """``--restart`` on the demos' command line: the settling demo stopped at step 25 with a
+    checkpoint at step 20, restarted into the same folder, ends where the whole run ends."""
+    import importlib.util
+    from pathlib import Path
+
+    from coupling.cli import demo_main
+    from coupling.outputs import read_grains, read_history
+
+    file = Path(__file__).resolve().parents[1] / "demos" / "settling.py"
+    spec = importlib.util.spec_from_file_location("demo_settling_restart", file)
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    sets = ["--set", "case.count=2", "--set", "output.checkpoint_every=10"]
+
+    def main(out, *more):
+        argv = ["--quick", "--out", str(tmp_path / out), *sets, *more]
+        demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv)
+        return read_grains(tmp_path / out / "grains.h5")[-1]
+
+    whole = main("whole")  # 40 steps
+    main("part", "--set", "time.t_end=0.05")  # 25 steps, checkpoints at 10 and 20
+    checkpoint = tmp_path / "part" / CHECKPOINT_NAME
+    assert checkpoint.is_file()
+    again = main("part", "--restart", str(checkpoint))  # the folder is moved aside: still read
+    assert (tmp_path / "part" / "restart.h5").is_file()
+    steps = read_history(tmp_path / "part" / "history.csv")["step"]
+    assert steps[0] == 21 and steps[-1] == 40  # it went on from the checkpoint
+    assert again["time"] == whole["time"]
+    for key in ("x", "v"):
+        assert np.array_equal(again[key], whole[key]), key

@@ -52,6 +52,8 @@ NOTES = (
     "largest overlap (pairs and walls) over r, and the rms and largest grain speeds after each "
     "step, averaged over the timed steps (the exact answer for this bed at rest is 0). The "
     "first step (cold start, and numba loading for sparge) is not timed, in both codes. "
+    "cpu_time_per_step_s is the thread CPU time of a whole step (sparge's step, MigFlow's "
+    "iterate: detection, solve and motion), less sensitive to a loaded machine than wall time. "
     "MigFlow's stopping rule (read from the disassembly of libscontact2.so): a FIFO of "
     "contacts, each solved contact whose relative velocity changed by tol/dt or more queues "
     "the contacts of its two bodies, stop when the queue is empty (cap 2000 x contacts); "
@@ -105,7 +107,9 @@ def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=200
     solver.step(DT)  # compile / load the numba cache outside the timing
     rows = []
     for _ in range(steps):
+        c0 = time.thread_time()
         s = solver.step(DT)
+        cpu = time.thread_time() - c0
         speed = np.linalg.norm(st.v, axis=1)
         rows.append(
             (
@@ -118,6 +122,7 @@ def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=200
                 s.time_detection,
                 speed.max(),
                 np.sqrt(np.mean(speed**2)),
+                cpu,
             )
         )
     a = np.array(rows, float)
@@ -125,6 +130,7 @@ def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=200
         "tolerance_m_per_s": tolerance,
         "max_sweeps": max_iterations,
         "time_per_step_s": float(a[:, 0].mean()),
+        "cpu_time_per_step_s": float(a[:, 9].mean()),
         "time_gauss_seidel_per_step_s": float(a[:, 1].mean()),
         "median_time_contacts_per_step_s": float(np.median(a[:, 1] + a[:, 6])),
         "time_detection_per_step_s": float(a[:, 6].mean()),
@@ -206,6 +212,7 @@ def run_migflow(py, x, lo, hi, steps, tol=TOL_DISTANCE):
     return {
         "tol_m": tol,
         "time_per_step_s": float(t_step.mean()),
+        "cpu_time_per_step_s": float(np.mean(d["cpu_time_step"][1:])),
         "time_contacts_solve_per_step_s": float(t_solve.mean()),
         "median_time_contacts_solve_per_step_s": float(np.median(t_solve)),
         "iterations_per_step (MigFlow's count)": float(np.abs(it).mean()),
@@ -261,6 +268,9 @@ def main(argv=None):
                     case["sparge"]["time_gauss_seidel_per_step_s"]
                     + case["sparge"]["time_detection_per_step_s"]
                 ) / mf
+                case["step_cpu_time_ratio_sparge_over_migflow"] = (
+                    case["sparge"]["cpu_time_per_step_s"] / case["migflow"]["cpu_time_per_step_s"]
+                )
         else:
             case["migflow"] = {"skipped": reason}
         case["wall_s"] = time.perf_counter() - t0
@@ -281,6 +291,7 @@ def accuracy(py):
     name, across, layers, steps, sparge_tols, migflow_tols = ACCURACY
     x, lo, hi = lattice(across, layers)
     keys = (
+        "cpu_time_per_step_s",
         "median_time_contacts_per_step_s",
         "full_sweeps_per_step",
         "cap_hits",

@@ -3,8 +3,10 @@
 Run by bench/grains_step.py in MigFlow's own Python 3.11 venv:
     python bench/migflow_contacts.py PACKING.npz DT TOL_DISTANCE STEPS FRICTION
 The packing holds x (n, dim), r (n,), density, lo, hi (box walls: floor and sides, open top).
-Prints per-step times, iterations, largest and rms grain speeds [m/s], and the final positions.
-MigFlow's ``tol`` is a distance: NLGS stops when dt times the largest velocity change is below it.
+Prints per-step times (wall, and CPU time of the thread), iterations, largest and rms grain
+speeds [m/s], and the final positions.
+MigFlow's ``tol`` is a distance: a contact counts as converged when dt times the change of its
+relative velocity is below it (its queue of contacts then stops growing).
 """
 
 import json
@@ -55,11 +57,12 @@ def main():
     g = np.zeros(dim)
     g[-1] = -9.81
     forces = (vol * rho)[:, None] * g[None, :]
-    iters, t_solve, t_step, v_max, v_rms = [], [], [], [], []
+    iters, t_solve, t_step, cpu_step, v_max, v_rms = [], [], [], [], [], []
     for _ in range(steps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         ok = p.iterate(dt, forces, tol=tol)
         t_step.append(time.perf_counter() - t0)
+        cpu_step.append(time.thread_time() - c0)
         t_solve.append(p.get_time_contacts_solve())
         iters.append(p.get_iters_contacts_solve())
         if not ok:
@@ -72,6 +75,7 @@ def main():
             {
                 "steps": steps,
                 "time_step": t_step,
+                "cpu_time_step": cpu_step,
                 "time_contacts_solve": t_solve,
                 "iterations": iters,
                 "contacts": int(p.contacts().shape[0]) if hasattr(p.contacts(), "shape") else None,

@@ -19,11 +19,14 @@ One local solve (exact for that contact, all others frozen):
   pn <- max(0, pn - m_n (u_n + gap/dt))           (g + dt u_n >= 0, complementary to pn)
   pt <- proj_{|pt| <= mu pn} (pt - m_t u_t)       (stick, or slide against the slip)
 
-Iteration: plain sweeps over the contacts in memory order (grains and their contacts are in
-cell order, so the two body rows of a contact are near the rows of the previous one). The
-iteration stops after a full sweep in which no contact changed its relative velocity by
-``tol`` [m/s] or more (the residual), or after ``max_iter`` full sweeps (the cap). Returns
-(full sweeps, residual of the last sweep, local solves).
+Iteration: sweeps over the contacts in memory order (grains and their contacts are in cell
+order, so the two body rows of a contact are near the rows of the previous one). A full sweep
+over every candidate contact measures the residual (the largest change of a contact's relative
+velocity [m/s]); while it is ``tol`` or more, the contacts that carry an impulse (pn > 0) are
+swept on their own until none of them changes by ``tol``, then a full sweep again. The
+iteration stops after a full sweep with a residual below ``tol``, or after ``max_iter``
+sweeps of either kind (the cap). Returns (sweeps, residual of the last full sweep, local
+solves).
 
 A work-list variant (re-solving only the contacts next to a change, as MigFlow's queue does)
 was measured slower: its random access runs at ~5e6 solves/s against 5e7 for the plain sweep,
@@ -177,26 +180,51 @@ def warm_start(B, C, ci, cj):
 
 
 @numba.njit(cache=True)
+def _sweep(B, C, ci, cj, dim, contacts, count):
+    """Solve ``contacts[:count]`` once in that order; the largest change [m/s]."""
+    res = 0.0
+    if dim == 2:
+        for e in range(count):
+            k = contacts[e]
+            du = _solve_2d(B, C, k, ci[k], cj[k])
+            if du > res:
+                res = du
+    else:
+        for e in range(count):
+            k = contacts[e]
+            du = _solve_3d(B, C, k, ci[k], cj[k])
+            if du > res:
+                res = du
+    return res
+
+
+@numba.njit(cache=True)
 def _iterate(B, C, ci, cj, tol, max_iter, dim):
     nc = C.shape[0]
+    col_pn = 6 if dim == 2 else 7
+    everything = np.arange(nc)
+    active = np.empty(nc, np.int64)
     sweeps = 0
+    solves = 0
     res = 0.0
     while sweeps < max_iter:
-        res = 0.0
-        if dim == 2:
-            for k in range(nc):
-                du = _solve_2d(B, C, k, ci[k], cj[k])
-                if du > res:
-                    res = du
-        else:
-            for k in range(nc):
-                du = _solve_3d(B, C, k, ci[k], cj[k])
-                if du > res:
-                    res = du
+        res = _sweep(B, C, ci, cj, dim, everything, nc)
         sweeps += 1
+        solves += nc
         if res < tol:
             break
-    return sweeps, res, sweeps * nc
+        count = 0
+        for k in range(nc):
+            if C[k, col_pn] > 0.0:
+                active[count] = k
+                count += 1
+        while sweeps < max_iter:
+            sub = _sweep(B, C, ci, cj, dim, active, count)
+            sweeps += 1
+            solves += count
+            if sub < tol:
+                break
+    return sweeps, res, solves
 
 
 @numba.njit(cache=True)

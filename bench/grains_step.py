@@ -103,8 +103,13 @@ def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=200
     )
     g = np.zeros(dim)
     g[-1] = -9.81
+    # load the numba cache on a two-grain box, then time the cold first step on its own
+    tiny = GrainState.from_radii(np.array([lo + RADIUS, lo + 3.0 * RADIUS]), RADIUS, DENSITY)
+    GrainSolver(tiny, config, Walls.box(lo, hi), gravity=g).step(DT)
     solver = GrainSolver(st, config, Walls.box(lo, hi), gravity=g)
-    solver.step(DT)  # compile / load the numba cache outside the timing
+    c0 = time.thread_time()
+    first = solver.step(DT)
+    first_cpu = time.thread_time() - c0
     rows = []
     for _ in range(steps):
         c0 = time.thread_time()
@@ -123,18 +128,26 @@ def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=200
                 speed.max(),
                 np.sqrt(np.mean(speed**2)),
                 cpu,
+                s.cg_iterations,
             )
         )
     a = np.array(rows, float)
     return {
         "tolerance_m_per_s": tolerance,
         "max_sweeps": max_iterations,
+        "first_step": {
+            "cpu_time_s": first_cpu,
+            "sweeps": first.iterations,
+            "cg_iterations": first.cg_iterations,
+            "cap_hit": first.cap_hit,
+        },
         "time_per_step_s": float(a[:, 0].mean()),
         "cpu_time_per_step_s": float(a[:, 9].mean()),
         "time_gauss_seidel_per_step_s": float(a[:, 1].mean()),
         "median_time_contacts_per_step_s": float(np.median(a[:, 1] + a[:, 6])),
         "time_detection_per_step_s": float(a[:, 6].mean()),
-        "full_sweeps_per_step": float(a[:, 2].mean()),
+        "sweeps_per_step": float(a[:, 2].mean()),
+        "cg_iterations_per_step": float(a[:, 10].mean()),
         "local_solves_per_step": float(a[:, 3].mean()),
         "contacts": float(a[:, 4].mean()),
         "cap_hits": int(a[:, 5].sum()),
@@ -211,6 +224,10 @@ def run_migflow(py, x, lo, hi, steps, tol=TOL_DISTANCE):
     it = np.array(d["iterations"][1:])
     return {
         "tol_m": tol,
+        "first_step": {
+            "cpu_time_s": d["cpu_time_step"][0],
+            "iterations": d["iterations"][0],
+        },
         "time_per_step_s": float(t_step.mean()),
         "cpu_time_per_step_s": float(np.mean(d["cpu_time_step"][1:])),
         "time_contacts_solve_per_step_s": float(t_solve.mean()),
@@ -293,7 +310,7 @@ def accuracy(py):
     keys = (
         "cpu_time_per_step_s",
         "median_time_contacts_per_step_s",
-        "full_sweeps_per_step",
+        "sweeps_per_step",
         "cap_hits",
         "final_max_overlap_over_r",
         "mean_rms_speed_m_per_s",

@@ -22,15 +22,23 @@ One local solve (exact for that contact, all others frozen):
 Iteration: sweeps over the contacts in memory order (grains and their contacts are in cell
 order, so the two body rows of a contact are near the rows of the previous one). A full sweep
 over every candidate contact measures the residual (the largest change of a contact's relative
-velocity [m/s]); while it is ``tol`` or more, the contacts that carry an impulse (pn > 0) are
-swept on their own until none of them changes by ``tol``, then a full sweep again. The
-iteration stops after a full sweep with a residual below ``tol``, or after ``max_iter``
-sweeps of either kind (the cap). Returns (sweeps, residual of the last full sweep, local
-solves).
+velocity [m/s]). While it is ``tol`` or more:
+  1. the normal impulses of the contacts that carry one (pn > 0) are solved together as
+     equalities by conjugate gradients, the tangential impulses frozen, then projected back
+     onto pn >= 0 and the friction cone (Gauss–Seidel alone needs O(layers^2) sweeps to carry
+     a load through a deep bed, CG O(layers) iterations);
+  2. those contacts are swept on their own until none of them changes by ``tol`` (at most
+     ACTIVE_SWEEPS times);
+  3. a full sweep again.
+The iteration stops after a full sweep with a residual below ``tol``, or after ``max_iter``
+sweeps of either kind (the cap). The answer is whatever the sweeps accept: step 1 only gives
+them a better start. Returns (sweeps, residual of the last full sweep, local solves, CG
+iterations).
 
-A work-list variant (re-solving only the contacts next to a change, as MigFlow's queue does)
-was measured slower: its random access runs at ~5e6 solves/s against 5e7 for the plain sweep,
-and it saves too few solves to make up for it (bench/grains_step.py, 2,400 disks).
+Measured on 2,400 settling disks (bench/grains_step.py): a work-list (re-solving only the
+contacts next to a change, as MigFlow's queue does) runs at ~5e6 solves/s against 5e7 for
+plain sweeps and saves too few solves; without step 1 every step needs ~180 sweeps, and the
+velocity error each step leaves (~tol / (1 - rho)) comes back at the next one.
 """
 
 import numba
@@ -38,6 +46,7 @@ import numpy as np
 
 BODY_COLUMNS = {2: 5, 3: 8}
 CONTACT_COLUMNS = {2: 8, 3: 11}
+ACTIVE_SWEEPS = 20  # sweeps over the loaded contacts between two full sweeps, at most
 
 
 @numba.njit(cache=True)
@@ -199,32 +208,147 @@ def _sweep(B, C, ci, cj, dim, contacts, count):
 
 
 @numba.njit(cache=True)
+def _normal_delassus(B, C, ci, cj, active, count, dim, d, dv, q):
+    """q = W d: the normal relative velocities that normal impulses ``d`` on the active
+    contacts give (normals pass through the centres, so no spin); ``dv`` is scratch."""
+    col_w = 3 if dim == 2 else 6
+    for e in range(count):
+        k = active[e]
+        for c in range(dim):
+            dv[ci[k], c] = 0.0
+            dv[cj[k], c] = 0.0
+    for e in range(count):
+        k = active[e]
+        i = ci[k]
+        j = cj[k]
+        for c in range(dim):
+            p = d[e] * C[k, c]
+            dv[j, c] += B[j, col_w] * p
+            dv[i, c] -= B[i, col_w] * p
+    for e in range(count):
+        k = active[e]
+        u = 0.0
+        for c in range(dim):
+            u += (dv[cj[k], c] - dv[ci[k], c]) * C[k, c]
+        q[e] = u
+
+
+@numba.njit(cache=True)
+def _normal_correction(B, C, ci, cj, active, count, tol, dim, dv):
+    """Solve the normal impulses of the active contacts as equalities (u_n + gap/dt = 0, the
+    tangential impulses frozen) by Jacobi-preconditioned conjugate gradients until every
+    normal residual is below ``tol`` [m/s], then apply the change projected back onto
+    pn >= 0 and the friction cone. Returns the CG iterations."""
+    col_b = dim
+    col_mn = dim + 1
+    col_mu = dim + 3
+    col_pn = dim + 4
+    r = np.empty(count)
+    x = np.zeros(count)
+    z = np.empty(count)
+    d = np.empty(count)
+    q = np.empty(count)
+    rz = 0.0
+    r0 = 0.0
+    for e in range(count):
+        k = active[e]
+        un = 0.0
+        for c in range(dim):
+            un += (B[cj[k], c] - B[ci[k], c]) * C[k, c]
+        r[e] = -(un + C[k, col_b])
+        z[e] = C[k, col_mn] * r[e]
+        d[e] = z[e]
+        rz += r[e] * z[e]
+        r0 = max(r0, abs(r[e]))
+    max_cg = 20 * int(np.sqrt(count)) + 50
+    it = 0
+    while it < max_cg and r0 >= tol:
+        _normal_delassus(B, C, ci, cj, active, count, dim, d, dv, q)
+        dq = 0.0
+        for e in range(count):
+            dq += d[e] * q[e]
+        if not dq > 0.0:
+            break
+        a = rz / dq
+        rmax = 0.0
+        for e in range(count):
+            x[e] += a * d[e]
+            r[e] -= a * q[e]
+            rmax = max(rmax, abs(r[e]))
+        it += 1
+        if rmax < tol:
+            break
+        rz_new = 0.0
+        for e in range(count):
+            z[e] = C[active[e], col_mn] * r[e]
+            rz_new += r[e] * z[e]
+        beta = rz_new / rz
+        rz = rz_new
+        for e in range(count):
+            d[e] = z[e] + beta * d[e]
+    for e in range(count):
+        k = active[e]
+        pn0 = C[k, col_pn]
+        pn = max(0.0, pn0 + x[e])
+        lim = C[k, col_mu] * pn
+        if dim == 2:
+            pt0 = C[k, 7]
+            pt = min(max(pt0, -lim), lim)
+            if pn != pn0 or pt != pt0:
+                C[k, 6] = pn
+                C[k, 7] = pt
+                _apply_2d(B, ci[k], cj[k], C[k, 0], C[k, 1], pn - pn0, pt - pt0)
+        else:
+            q0 = C[k, 8]
+            q1 = C[k, 9]
+            q2 = C[k, 10]
+            norm = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+            scale = lim / norm if norm > lim else 1.0
+            if pn != pn0 or scale != 1.0:
+                C[k, 7] = pn
+                C[k, 8] = scale * q0
+                C[k, 9] = scale * q1
+                C[k, 10] = scale * q2
+                f = scale - 1.0
+                _apply_3d(
+                    B, ci[k], cj[k], C[k, 0], C[k, 1], C[k, 2], pn - pn0, f * q0, f * q1, f * q2
+                )
+    return it
+
+
+@numba.njit(cache=True)
 def _iterate(B, C, ci, cj, tol, max_iter, dim):
     nc = C.shape[0]
-    col_pn = 6 if dim == 2 else 7
+    col_mn = dim + 1
+    col_pn = dim + 4
     everything = np.arange(nc)
     active = np.empty(nc, np.int64)
+    dv = np.zeros((B.shape[0], dim))
     sweeps = 0
     solves = 0
+    cg = 0
     res = 0.0
     while sweeps < max_iter:
         res = _sweep(B, C, ci, cj, dim, everything, nc)
         sweeps += 1
         solves += nc
-        if res < tol:
+        if res < tol or sweeps >= max_iter:
             break
         count = 0
         for k in range(nc):
-            if C[k, col_pn] > 0.0:
+            if C[k, col_pn] > 0.0 and C[k, col_mn] > 0.0:
                 active[count] = k
                 count += 1
-        while sweeps < max_iter:
+        cg += _normal_correction(B, C, ci, cj, active, count, tol, dim, dv)
+        for _ in range(ACTIVE_SWEEPS):
+            if sweeps >= max_iter:
+                break
             sub = _sweep(B, C, ci, cj, dim, active, count)
             sweeps += 1
             solves += count
             if sub < tol:
                 break
-    return sweeps, res, solves
+    return sweeps, res, solves, cg
 
 
 @numba.njit(cache=True)

@@ -32,7 +32,8 @@ log = logging.getLogger("grains")
 @dataclass(frozen=True)
 class StepStats:
     """What one step did. ``residual`` [m/s]: the largest relative-velocity change of the last
-    full sweep; ``iterations``: full sweeps; ``solves``: local contact solves done;
+    full sweep; ``iterations``: sweeps; ``solves``: local contact solves done;
+    ``cg_iterations``: conjugate-gradient iterations of the normal corrections;
     ``cap_hit`` is True when the iteration stopped at the cap without converging."""
 
     iterations: int
@@ -45,6 +46,7 @@ class StepStats:
     time_detection: float
     time_gauss_seidel: float
     time_step: float
+    cg_iterations: int = 0
 
 
 @dataclass(frozen=True)
@@ -302,7 +304,7 @@ class GrainSolver:
         )
         t3 = time.perf_counter()
         sweep = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
-        iterations, residual, solves = sweep(
+        iterations, residual, solves, cg_iterations = sweep(
             self._B, self._C, self._ci, self._cj, self.tolerance, self.max_iterations
         )
         t4 = time.perf_counter()
@@ -328,6 +330,7 @@ class GrainSolver:
             iterations=int(iterations),
             residual=float(residual),
             solves=int(solves),
+            cg_iterations=int(cg_iterations),
             cap_hit=bool(cap_hit),
             contacts=int(self._ci.size),
             active_contacts=int(np.count_nonzero(pn)),

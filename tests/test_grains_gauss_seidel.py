@@ -184,8 +184,8 @@ def test_one_sweep_equals_reference(dim, seed, friction):
         apply_impulse(v, w, r, inv_m, inv_i, c["i"], c["j"], n3, c["pn"] * n3 + c["pt"])
     reference_sweep(v, w, r, inv_m, inv_i, contacts, dt)
     kernel = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
-    sweeps, res, solves = kernel(solver._B, solver._C, solver._ci, solver._cj, 1e-30, 1)
-    assert sweeps == 1 and solves == len(contacts)
+    sweeps, res, solves, cg = kernel(solver._B, solver._C, solver._ci, solver._cj, 1e-30, 1)
+    assert sweeps == 1 and solves == len(contacts) and cg == 0
     v2, w2, *_, contacts2 = unpack(solver)
     scale = np.abs(v).max()
     np.testing.assert_allclose(v2, v, rtol=0, atol=1e-12 * scale)
@@ -215,7 +215,32 @@ def test_converged_frictionless_equals_reference_fixed_point(dim):
         if np.abs(v - before).max() < 1e-13:
             break
     kernel = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
-    sweeps, res, solves = kernel(solver._B, solver._C, solver._ci, solver._cj, 1e-10, 100000)
+    sweeps, res, solves, cg = kernel(solver._B, solver._C, solver._ci, solver._cj, 1e-10, 100000)
     assert res < 1e-10
     v2, *_ = unpack(solver)
     np.testing.assert_allclose(v2, v, rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_deep_column_converges_in_few_sweeps(dim):
+    """A column of 200 touching grains on a floor, from a cold start: Gauss–Seidel alone needs
+    O(200^2) sweeps to carry the weight down; the conjugate-gradient normal correction makes it
+    a handful, and the answer is the static one (every grain at rest)."""
+    r, n, dt = 1e-3, 200, 1e-4
+    x = np.zeros((n, dim))
+    x[:, -1] = r + 2 * r * np.arange(n)
+    st = GrainState.from_radii(x, r, 2500.0)
+    g = np.zeros(dim)
+    g[-1] = -9.81
+    floor = Walls.from_planes(np.zeros(dim), np.eye(dim)[-1])
+    config = GrainsConfig(gauss_seidel=GaussSeidelConfig(tolerance=1e-9, max_iterations=2000))
+    solver = GrainSolver(st, config, floor, gravity=g)
+    for _ in range(3):
+        stats = solver.step(dt)
+        assert not stats.cap_hit and stats.residual < 1e-9
+        assert stats.iterations < 40
+    assert stats.iterations <= 2  # warm-started from an exact answer
+    assert np.abs(st.v).max() < 1e-9
+    # the floor carries the whole column's weight
+    pn = solver.contacts().pn
+    assert abs(pn.max() / dt - n * st.m[0] * 9.81) < 1e-6 * n * st.m[0] * 9.81

@@ -196,6 +196,26 @@ def test_a_failure_before_the_replace_keeps_the_previous_checkpoint(tmp_path, mo
     assert metadata == {"step": 1}
 
 
+@pytest.mark.mpi
+def test_a_checkpoint_without_fields_holds_arrays_and_metadata(mpi_tmp_path):
+    """Dry grains have no mesh: only arrays and metadata are stored."""
+    world = MPI.COMM_WORLD
+    arrays, metadata, _ = grain_state()
+    with pytest.raises(ValueError, match="^comm: must be given"):
+        write_checkpoint(mpi_tmp_path / "c.h5", functions={}, arrays=arrays)
+    path = write_checkpoint(
+        mpi_tmp_path / "c.h5", functions={}, arrays=arrays, metadata=metadata, comm=world
+    )
+    got_arrays, got_metadata = read_checkpoint(path, functions={}, comm=world)
+    assert set(got_arrays) == set(arrays) and got_metadata == metadata
+    for name, array in arrays.items():
+        assert np.array_equal(got_arrays[name], array), name
+    with pytest.raises(ValueError, match="^mesh: the checkpoint .* stores no mesh"):
+        read_domain(path, world)
+    with pytest.raises(ValueError, match="^mesh: the checkpoint .* stores no mesh"):
+        read_checkpoint(path, functions=fields(build_mesh(SPEC, world)))
+
+
 CHILD = """
 import os, signal, sys
 import dolfinx_solver

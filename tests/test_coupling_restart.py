@@ -29,7 +29,9 @@ AIR = Phase("air", 1.2, 1.8e-5)
 N = 5  # steps before and after the checkpoint
 
 
-def _scene(fluids: int = 1, *, coupled: bool = True, steps: int = 2 * N, every: int = 0):
+def _scene(
+    fluids: int = 1, *, coupled: bool = True, grains: bool = True, steps: int = 2 * N, every=0
+):
     bcs = {n: BoundaryCondition("no_slip") for n in ("bottom", "left", "right", "top")}
     fluid = FluidConfig(
         phases=(WATER, AIR)[:fluids],
@@ -42,8 +44,8 @@ def _scene(fluids: int = 1, *, coupled: bool = True, steps: int = 2 * N, every: 
         dim=2,
         mesh=meshes.MeshSpec(dim=2, size=(L, L), cell_size=2.5e-3) if coupled else None,
         fluid=fluid if coupled else None,
-        grains=GrainsConfig(materials=(Material(density=2500.0),)),
-        coupling=CouplingConfig() if coupled else None,
+        grains=GrainsConfig(materials=(Material(density=2500.0),)) if grains else None,
+        coupling=CouplingConfig() if coupled and grains else None,
         time=TimeConfig(dt=1e-3, t_end=steps * 1e-3, grain_substeps=2),
         output=OutputConfig(checkpoint_every=every, fields=False, grains=False),
     )
@@ -82,18 +84,19 @@ def _fluid_arrays(sim) -> dict[str, np.ndarray]:
 def _differences(a, b) -> dict[str, float]:
     """Max differences between two simulations (global: the same on every rank), relative to
     each quantity's size (absolute where it is 0)."""
-    pairs = {
-        "x": (a.state.x, b.state.x),
-        "v": (a.state.v, b.state.v),
-        "omega": (a.state.omega, b.state.omega),
-        "impulse": (
+    pairs = {}
+    if a.state is not None:
+        pairs["x"] = (a.state.x, b.state.x)
+        pairs["v"] = (a.state.v, b.state.v)
+        pairs["omega"] = (a.state.omega, b.state.omega)
+        pairs["impulse"] = (
             a.grain_solver.checkpoint()["contact_impulse"],
             b.grain_solver.checkpoint()["contact_impulse"],
-        ),
-    }
+        )
     if a.fluid is not None:
         fa, fb = _fluid_arrays(a), _fluid_arrays(b)
         pairs |= {name: (fa[name], fb[name]) for name in fa}
+    if a.coupled:
         pairs["debt"] = (a.debt, b.debt)
         pairs["ledger"] = (
             np.r_[a.ledger.fluid, a.ledger.grains],
@@ -232,3 +235,117 @@ def test_demo_command_line_restart(tmp_path):
     assert again["time"] == whole["time"]
     for key in ("x", "v"):
         assert np.array_equal(again[key], whole[key]), key
+
+
+@pytest.mark.mpi
+def test_restart_on_another_number_of_ranks(mpi_tmp_path):
+    """Written on 2 ranks, restored on rank 0 alone: the fields are stored by mesh node, the
+    grains are replicated; the difference is the round-off of another partition (a serial and a
+    2-rank uninterrupted run differ by ~7e-13 in the grain velocities, measured)."""
+    world = MPI.COMM_WORLD
+    if world.size == 1:
+        pytest.skip("needs 2 ranks")
+    whole = CoupledSimulation(_scene(), world, grains=_grains()).initialise()
+    for _ in range(N):
+        whole.step()
+    path = whole.write_checkpoint(mpi_tmp_path / "c.h5")
+    for _ in range(N):
+        whole.step()
+    whole_speed = whole.fluid.max_speed()  # collective: outside the rank-0 block
+    ok, worst = True, None
+    if world.rank == 0:
+        try:
+            alone = CoupledSimulation(_scene(), MPI.COMM_SELF, grains=_grains()).restore(path)
+            for _ in range(N):
+                alone.step()
+            diff = {  # relative
+                "x": np.abs(alone.state.x - whole.state.x).max() / np.abs(whole.state.x).max(),
+                "v": np.abs(alone.state.v - whole.state.v).max() / np.abs(whole.state.v).max(),
+            }
+            speed = alone.fluid.max_speed()
+            diff["fluid_speed"] = abs(speed - whole_speed) / speed
+            worst = float(max(diff.values()))
+            print(
+                f"\nwritten on 2 ranks, restored on 1: { ({k: float(v) for k, v in diff.items()}) }"
+            )
+        except Exception:
+            ok = False
+            raise
+        finally:
+            ok, worst = world.bcast((ok, worst), root=0)
+    else:
+        ok, worst = world.bcast(None, root=0)
+    assert ok, "rank 0 failed"
+    assert worst <= 1e-10
+
+
+@pytest.mark.mpi
+def test_fluid_only_restart(mpi_tmp_path):
+    """Two fluids, no grains: the interface moves (the hydrostatic split is lagged)."""
+    comm = MPI.COMM_WORLD
+    scene = _scene(2, grains=False)
+    whole = CoupledSimulation(scene, comm).initialise()
+    for _ in range(N):
+        whole.step()
+    path = whole.write_checkpoint(mpi_tmp_path / "c.h5")
+    for _ in range(N):
+        whole.step()
+    assert whole.fluid.max_speed() > 1e-3
+    restarted = CoupledSimulation(scene, comm).restore(path)
+    for _ in range(N):
+        restarted.step()
+    _assert_same(whole, restarted, "two fluids, no grains")
+
+
+KILLED = """
+import os, signal, sys
+import dolfinx_solver
+from mpi4py import MPI
+import coupling.checkpoint as checkpoint
+from coupling.coupled import CoupledSimulation
+from coupling.outputs import Run
+from tests.test_coupling_restart import _grains, _scene
+
+create = checkpoint.h5py.Group.create_dataset
+calls = []
+
+def dies_in_the_second_write(self, name, *args, **kwargs):
+    calls.append(name)
+    if len(calls) > 1 and calls.count(name) == 2 and name.startswith("grains."):
+        os.kill(os.getpid(), signal.SIGKILL)  # half of the file written
+    return create(self, name, *args, **kwargs)
+
+checkpoint.h5py.Group.create_dataset = dies_in_the_second_write
+scene = _scene(every=3)
+CoupledSimulation(scene, grains=_grains()).run(Run(scene, sys.argv[1]))
+"""
+
+
+def test_a_run_killed_while_writing_a_checkpoint_restarts_from_the_previous_one(tmp_path):
+    """A run killed (SIGKILL) half-way through writing its second checkpoint (step 6): the
+    first one (step 3) is whole, and a run restored from it ends as the uninterrupted run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("spawns a serial process")
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    out = tmp_path / "killed"
+    child = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(KILLED), str(out)], env=env, capture_output=True
+    )
+    assert child.returncode == -signal.SIGKILL, child.stderr.decode()[-2000:]
+    assert (out / (CHECKPOINT_NAME + ".tmp")).is_file()  # the half-written one
+    restarted = CoupledSimulation(_scene(), grains=_grains()).restore(out / CHECKPOINT_NAME)
+    assert restarted.steps_done == 3
+    for _ in range(2 * N - 3):
+        restarted.step()
+    whole = CoupledSimulation(_scene(), grains=_grains()).initialise()
+    for _ in range(2 * N):
+        whole.step()
+    _assert_same(whole, restarted, "killed while writing, restored from the previous checkpoint")

@@ -29,10 +29,10 @@ AIR = Phase("air", 1.2, 1.8e-5)
 N = 5  # steps before and after the checkpoint
 
 
-def _scene(
-    fluids: int = 1, *, coupled: bool = True, grains: bool = True, steps: int = 2 * N, every=0
-):
+def _scene(fluids: int = 1, *, coupled=True, grains=True, steps=2 * N, every=0, outlet: str = ""):
     bcs = {n: BoundaryCondition("no_slip") for n in ("bottom", "left", "right", "top")}
+    if outlet:
+        bcs[outlet] = BoundaryCondition("outlet")
     fluid = FluidConfig(
         phases=(WATER, AIR)[:fluids],
         boundaries=bcs,
@@ -81,6 +81,10 @@ def _fluid_arrays(sim) -> dict[str, np.ndarray]:
     return out
 
 
+def _ledger(sim) -> np.ndarray:
+    return np.r_[sim.ledger.fluid, sim.ledger.grains, sim.ledger.lost]
+
+
 def _differences(a, b) -> dict[str, float]:
     """Max differences between two simulations (global: the same on every rank), relative to
     each quantity's size (absolute where it is 0)."""
@@ -98,10 +102,7 @@ def _differences(a, b) -> dict[str, float]:
         pairs |= {name: (fa[name], fb[name]) for name in fa}
     if a.coupled:
         pairs["debt"] = (a.debt, b.debt)
-        pairs["ledger"] = (
-            np.r_[a.ledger.fluid, a.ledger.grains],
-            np.r_[b.ledger.fluid, b.ledger.grains],
-        )
+        pairs["ledger"] = (_ledger(a), _ledger(b))
     out = {}
     for name, (x, y) in pairs.items():
         assert x.shape == y.shape, name
@@ -349,3 +350,32 @@ def test_a_run_killed_while_writing_a_checkpoint_restarts_from_the_previous_one(
     for _ in range(2 * N):
         whole.step()
     _assert_same(whole, restarted, "killed while writing, restored from the previous checkpoint")
+
+
+@pytest.mark.mpi
+def test_restart_after_grains_left(mpi_tmp_path):
+    """A grain leaves through the open top in the first steps: the checkpoint holds the 16
+    grains left and the removed count; a simulation built with all 17 adopts them."""
+    scene = _scene(outlet="top")
+    start = _grains()
+    leaving = GrainState.from_radii(np.array([[0.5 * L, L - 4e-4]]), 3e-4, 2500.0)
+    leaving.v[0, 1] = 1.0  # m/s: out within a step
+    start = GrainState(
+        **{k: np.concatenate([getattr(start, k), getattr(leaving, k)]) for k in _FIELDS}
+    )
+    whole = CoupledSimulation(scene, grains=start.copy()).initialise()
+    for _ in range(N):
+        whole.step()
+    assert whole.removed_total == 1 and whole.state.n == 16
+    path = whole.write_checkpoint(mpi_tmp_path / "c.h5")
+    for _ in range(N):
+        whole.step()
+    assert np.abs(whole.ledger.lost).max() > 0  # the debt the grain took with it
+    restarted = CoupledSimulation(scene, grains=start.copy()).initialise().restore(path)
+    assert restarted.removed_total == 1 and restarted.state.n == 16
+    for _ in range(N):
+        restarted.step()
+    _assert_same(whole, restarted, "after a grain left")
+
+
+_FIELDS = ("x", "v", "omega", "r", "m", "inertia", "material", "fixed", "angle")

@@ -5,7 +5,8 @@ compact square lattice (pitch 2 r) fill the bottom of a box and settle under gra
 dt = 5e-4 s, Gauss–Seidel stopped at a velocity change of tol_distance / dt (MigFlow's
 ``tol`` is that distance, 1e-8 m); friction 0.3 in both codes.
 
-    python bench/grains_step.py [--quick] [--no-migflow] [--out bench/results/grains_step.json]
+    python bench/grains_step.py [--quick] [--no-migflow] [--cases 2d_2400,accuracy,...]
+                                [--out bench/results/grains_step.json]
 
 MigFlow runs in its own Python 3.11 venv (bench/.migflow-venv, made on first use with pip:
 migflow==1.4 numpy scipy gmsh mkl==2024.2.2), in a subprocess with MKL_NUM_THREADS=1; when it
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from grains import ContactConfig, GaussSeidelConfig, GrainsConfig, GrainSolver, GrainState, Walls
+from grains.gauss_seidel import _sweep
 from grains.neighbours import PAIR, cell_sort, facet_cells, find_candidates, make_grid
 
 HERE = Path(__file__).resolve().parent
@@ -38,9 +40,8 @@ FRICTION = 0.3
 
 CASES = [  # (name, dim, grains across, layers, steps)
     ("2d_2400", 2, (80,), 30, 200),
-    ("2d_10000", 2, (100,), 100, 40),
-    # 100 layers, not 250: Gauss-Seidel sweeps per step grow as layers^2 (see the notes)
-    ("2d_100000", 2, (1000,), 100, 5),
+    ("2d_10000", 2, (100,), 100, 100),
+    ("2d_100000", 2, (400,), 250, 20),
     ("3d_12000", 3, (20, 20), 30, 50),
 ]
 QUICK = [("2d_2400", 2, (80,), 30, 40)]
@@ -57,7 +58,10 @@ NOTES = (
     "MigFlow's stopping rule (read from the disassembly of libscontact2.so): a FIFO of "
     "contacts, each solved contact whose relative velocity changed by tol/dt or more queues "
     "the contacts of its two bodies, stop when the queue is empty (cap 2000 x contacts); "
-    "sparge's: a full sweep in which no contact changed by tol/dt or more."
+    "sparge's: a full sweep in which no contact changed by tol/dt or more. "
+    "The square lattice is mechanically unstable (stacked columns buckle): a round-off "
+    "disturbance grows about 1.6x a step, so after ~40 steps the bed moves and the steps get "
+    "dearer (friction-dominated sweeps); the 200-step 2,400 case includes that phase."
 )
 
 
@@ -92,6 +96,19 @@ def max_overlap(x, lo, hi):
     w = cj[~pair] - n - walls.facets.shape[0]
     wall_gap = np.einsum("kd,kd->k", xs[ci[~pair]] - walls.planes[w, 0], walls.planes[w, 1])
     return float(max(0.0, -gap.min(initial=0.0), -(wall_gap - RADIUS).min(initial=0.0)))
+
+
+def sweep_rate(solver, sweeps=20):
+    """Contact updates per CPU second of plain full Gauss–Seidel sweeps in memory order over
+    the solver's last contact list, from zero impulses (so that every solve updates)."""
+    B, C = solver._B.copy(), solver._C.copy()
+    C[:, 6 if solver.dim == 2 else 7 :] = 0.0
+    nc = C.shape[0]
+    everything = np.arange(nc)
+    c0 = time.thread_time()
+    for _ in range(sweeps):
+        _sweep(B, C, solver._ci, solver._cj, solver.dim, everything, nc)
+    return sweeps * nc / (time.thread_time() - c0)
 
 
 def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=20000):
@@ -152,6 +169,7 @@ def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=200
         "contacts": float(a[:, 4].mean()),
         "cap_hits": int(a[:, 5].sum()),
         "contact_updates_per_s": float(a[:, 3].sum() / a[:, 1].sum()),
+        "sweep_contact_updates_per_cpu_s": sweep_rate(solver),
         "final_max_overlap_over_r": max_overlap(st.x, lo, hi) / RADIUS,
         "mean_rms_speed_m_per_s": float(a[:, 8].mean()),
         "mean_max_speed_m_per_s": float(a[:, 7].mean()),
@@ -246,7 +264,11 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="2,400 disks, 40 steps")
     ap.add_argument("--no-migflow", action="store_true", help="skip the MigFlow comparison")
     ap.add_argument("--out", default=str(HERE / "results" / "grains_step.json"))
-    ap.add_argument("--cases", default="", help="comma-separated case names (default: all)")
+    ap.add_argument(
+        "--cases",
+        default="",
+        help="comma-separated case names and/or 'accuracy' (default: all); merged into --out",
+    )
     ap.add_argument("--no-accuracy", action="store_true", help="skip the tolerance comparison")
     args = ap.parse_args(argv)
     py, reason = (None, "--no-migflow") if args.no_migflow else migflow_python()
@@ -266,6 +288,11 @@ def main(argv=None):
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     chosen = set(args.cases.split(",")) if args.cases else None
+    if chosen is not None and out.exists():  # rerun some cases, keep the others
+        kept = json.loads(out.read_text())
+        results["cases"] = kept.get("cases", {})
+        if "accuracy" in kept:
+            results["accuracy"] = kept["accuracy"]
     for name, dim, across, layers, steps in QUICK if args.quick else CASES:
         if chosen is not None and name not in chosen:
             continue
@@ -295,7 +322,7 @@ def main(argv=None):
         results["cases"][name] = case
         print(name, json.dumps(case, indent=1), flush=True)
         out.write_text(json.dumps(results, indent=2))
-    if not (args.quick or args.no_accuracy):
+    if not (args.quick or args.no_accuracy) and (chosen is None or "accuracy" in chosen):
         results["accuracy"] = accuracy(py)
         print("accuracy", json.dumps(results["accuracy"], indent=1), flush=True)
     out.write_text(json.dumps(results, indent=2))

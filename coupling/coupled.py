@@ -5,7 +5,9 @@ Lifecycle (STYLE habit 1)::
     sim = CoupledSimulation(scene, comm, grains=state, walls=walls)   # nothing built yet
     sim.initialise()          # mesh -> fluid -> grains -> locator -> porosity (named steps)
     sim.step()                # one fluid step dt with n grain sub-steps
-    sim.run(run)              # steps to t_end, with history, snapshots and timers
+    sim.run(run)              # steps to t_end, with history, snapshots, checkpoints, timers
+    sim.write_checkpoint(path)  # all the next step depends on, atomically (.h5)
+    CoupledSimulation(scene, comm).restore(path)  # instead of initialise: goes on from there
 
 A scene without grains builds no locator, porosity or drag (no coupling cost); a scene without a
 fluid builds no mesh (dry grains).
@@ -870,9 +872,8 @@ class _PressureGradient:
 
 
 def _full_pressure(fluid):
-    import ufl
 
-    p = ufl.split(fluid.U)[1]
+    p = fluid.parts()[1]
     if getattr(fluid, "hydrostatic", None) is not None:
         p = p + fluid.hydrostatic.p_h
     return p
@@ -901,7 +902,7 @@ class _FluidReceived:
         self.owned = V.dofmap.index_map.size_local
         self._vec = dolfinx.fem.Function(V)
         w = ufl.TestFunction(V)
-        v = ufl.split(fluid.U)[0]
+        v = fluid.parts()[0]
         dx = _fluid_dx(fluid)
         self._drag = dolfinx.fem.form(-K * ufl.inner(v / fluid.phi - u_s, w) * dx)
         p = _full_pressure(fluid)

@@ -703,6 +703,7 @@ class CoupledSimulation:
             "dim": self.dim,
             "parts": self._parts(),
             "t": self.t,
+            "dt": self.scene.time.dt,
             "steps_done": self.steps_done,
             "removed_total": self.removed_total,
         }
@@ -785,6 +786,14 @@ class CoupledSimulation:
         self.steps_done = int(metadata["steps_done"])
         self.removed_total = int(metadata["removed_total"])
         self.fluid_at_grains = None
+        if metadata.get("dt") != self.scene.time.dt:
+            log.warning(
+                "restore: the checkpoint's run stepped with dt = %s s, this scene with %s s: "
+                "steps are still counted from %d (run() goes to scene.time.steps)",
+                metadata.get("dt"),
+                self.scene.time.dt,
+                self.steps_done,
+            )
         log.info("restored %s at step %d, t = %.6g s", path, self.steps_done, self.t)
         return self
 

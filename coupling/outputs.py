@@ -214,6 +214,8 @@ class Run:
         self.scene = scene
         self.comm = comm
         self.out = prepare_folder(out, comm)
+        #: a checkpoint to continue from (set by the demo command line's ``--restart``)
+        self.restart_from: Path | None = None
         if comm.rank == 0:
             save_scene(scene, self.out / "scene.toml")
         self.timer = Timers()

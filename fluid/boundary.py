@@ -70,8 +70,38 @@ def concentration_in(config: FluidConfig, bc: BoundaryCondition, mesh, time):
     return a_in, (lambda t: a_in.interpolate(lambda x: evaluate(x, t)))
 
 
-def build_boundaries(domain, config: FluidConfig, W, time) -> BoundarySetup:
-    """Dirichlet conditions and open-boundary data for every named boundary of ``domain``."""
+class _VelocityComponents:
+    """Dirichlet conditions on the velocity components of the state space W (P1 with
+    (v_1..v_d, p[, a]) per node) from data in the vector P1 space V (same node numbering)."""
+
+    def __init__(self, W, V):
+        self.V, self.gdim = V, V.dofmap.index_map_bs
+        self.spaces = []
+        for axis in range(self.gdim):
+            Wi = W.sub(axis)
+            Qi, to_W = Wi.collapse()
+            nodes = np.asarray(to_W, dtype=np.int64) // W.dofmap.index_map_bs
+            self.spaces.append((Wi, Qi, nodes))
+
+    def condition(self, fdim, facets, axis: int, values=None):
+        """v_axis = values (a Function on V, its component ``axis``; None: 0) on ``facets``."""
+        Wi, Qi, nodes = self.spaces[axis]
+        dofs = dolfinx.fem.locate_dofs_topological((Wi, Qi), fdim, facets)
+        g = dolfinx.fem.Function(Qi)
+        if values is not None:
+            g.x.array[:] = values.x.array.reshape(-1, self.gdim)[nodes, axis]
+        return dolfinx.fem.dirichletbc(g, dofs, Wi), g
+
+    def copy(self, values, targets) -> None:
+        """Refresh the component Functions ``targets`` from ``values`` (on V)."""
+        array = values.x.array.reshape(-1, self.gdim)
+        for (_, _, nodes), (axis, g) in zip(self.spaces, enumerate(targets), strict=True):
+            g.x.array[:] = array[nodes, axis]
+
+
+def build_boundaries(domain, config: FluidConfig, W, V, time) -> BoundarySetup:
+    """Dirichlet conditions and open-boundary data for every named boundary of ``domain``
+    (W: the state space; V: the vector P1 space of v)."""
     mesh = domain.mesh
     fdim = mesh.topology.dim - 1
     gdim = mesh.geometry.dim
@@ -84,23 +114,18 @@ def build_boundaries(domain, config: FluidConfig, W, time) -> BoundarySetup:
         )
     if missing:
         raise ValueError(f"boundaries: no condition given for {missing}")
-    W0 = W.sub(0)
-    V, _ = W0.collapse()
+    components = _VelocityComponents(W, V)
     setup = BoundarySetup(bcs=[], open_boundaries=[], outlets=[])
     no_slip, slip, given = [], [], []
 
     for name, bc in config.boundaries.items():
         facets = domain.facets(name)
         if bc.kind == "no_slip":
-            dofs = dolfinx.fem.locate_dofs_topological((W0, V), fdim, facets)
-            zero = dolfinx.fem.Function(V)
-            no_slip.append((dolfinx.fem.dirichletbc(zero, dofs, W0), facets))
+            bcs = [components.condition(fdim, facets, axis)[0] for axis in range(gdim)]
+            no_slip.append((bcs, facets))
         elif bc.kind in ("free_slip", "symmetry"):
             axis = _axis_of_normal(domain, name)
-            Wi = W0.sub(axis)
-            Vi, _ = Wi.collapse()
-            dofs = dolfinx.fem.locate_dofs_topological((Wi, Vi), fdim, facets)
-            slip.append((dolfinx.fem.dirichletbc(dolfinx.fem.Function(Vi), dofs, Wi), axis, facets))
+            slip.append((components.condition(fdim, facets, axis)[0], axis, facets))
         elif bc.kind == "outlet":
             pressure = dolfinx.fem.Constant(mesh, float(bc.pressure))
             setup.outlets.append((domain.ds(name), pressure))
@@ -125,7 +150,6 @@ def build_boundaries(domain, config: FluidConfig, W, time) -> BoundarySetup:
 
     velocity_bcs = []
     for name, bc, facets in given:
-        dofs = dolfinx.fem.locate_dofs_topological((W0, V), fdim, facets)
         g = dolfinx.fem.Function(V)
         if bc.kind == "inlet":
             rate = bc.volume_rate
@@ -140,15 +164,23 @@ def build_boundaries(domain, config: FluidConfig, W, time) -> BoundarySetup:
                 raise ValueError(
                     f"boundaries.{name}.velocity: needs {gdim} components (got {len(evaluators)})"
                 )
+            t0 = float(time.value)
+            g.interpolate(
+                lambda x, evaluators=evaluators, t0=t0: np.stack([e(x, t0) for e in evaluators])
+            )
 
-            def update(t, g=g, evaluators=evaluators):
+        pairs = [components.condition(fdim, facets, axis, g) for axis in range(gdim)]
+        velocity_bcs += [bc_axis for bc_axis, _ in pairs]
+        if bc.kind == "velocity":
+            targets = [g_axis for _, g_axis in pairs]
+
+            def update(t, g=g, evaluators=evaluators, targets=targets):
                 g.interpolate(lambda x: np.stack([e(x, t) for e in evaluators]))
+                components.copy(g, targets)
 
-            update(float(time.value))
             setup.updates.append(update)
-        velocity_bcs.append(dolfinx.fem.dirichletbc(g, dofs, W0))
 
-    setup.bcs = velocity_bcs + [s[0] for s in slip] + [s[0] for s in no_slip]
+    setup.bcs = velocity_bcs + [s[0] for s in slip] + [b for s in no_slip for b in s[0]]
     return setup
 
 

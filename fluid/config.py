@@ -191,28 +191,40 @@ class SolverConfig:
     """Newton (PETSc SNES, prefix ``fluid_``) and its linear solver.
 
     Attributes:
-        linear: ``"mumps"`` (direct LU, the robust default) or ``"fieldsplit"`` (GMRES with a
-            Schur fieldsplit: [v, a] by ILU, p by GAMG with a selfp Schur approximation).
+        linear: ``"mumps"`` (direct LU, the robust default), ``"lagged_lu"`` (GMRES
+            preconditioned by a MUMPS LU that is kept over Newton iterations and time steps and
+            refactorised when GMRES needs more than ``lagged_lu_max_its`` iterations per Newton
+            iteration, or when a step fails) or ``"fieldsplit"`` (GMRES with a Schur
+            fieldsplit: [v, a] by ILU, p by GAMG with a selfp Schur approximation).
         rtol, atol: SNES relative and absolute residual tolerances.
         max_it: Newton iterations at most.
-        ksp_rtol: relative tolerance of the iterative linear solver.
+        ksp_rtol: relative tolerance of the iterative linear solvers.
+        lagged_lu_max_its: with ``"lagged_lu"``, the mean GMRES iterations per Newton
+            iteration above which the LU is refactorised at the next step.
         reuse_factorisation: keep the Jacobian of the first Newton iteration of a step
             (``snes_lag_jacobian -2`` style) for the later iterations.
         petsc_options: extra PETSc options (without the ``fluid_`` prefix), applied after the
             defaults; options on the mpirun line win over both.
     """
 
-    linear: Literal["mumps", "fieldsplit"] = "mumps"
+    linear: Literal["mumps", "lagged_lu", "fieldsplit"] = "mumps"
     rtol: float = 1e-10
     atol: float = 1e-12
     max_it: int = 20
     ksp_rtol: float = 1e-8
+    lagged_lu_max_its: int = 8
     reuse_factorisation: bool = False
     petsc_options: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
-        if self.linear not in ("mumps", "fieldsplit"):
-            raise ValueError(f"linear: must be 'mumps' or 'fieldsplit' (got {self.linear!r})")
+        if self.linear not in ("mumps", "lagged_lu", "fieldsplit"):
+            raise ValueError(
+                f"linear: must be 'mumps', 'lagged_lu' or 'fieldsplit' (got {self.linear!r})"
+            )
+        if not (isinstance(self.lagged_lu_max_its, int) and self.lagged_lu_max_its >= 1):
+            raise ValueError(
+                f"lagged_lu_max_its: must be an integer >= 1 (got {self.lagged_lu_max_its!r})"
+            )
         for name in ("rtol", "atol", "ksp_rtol"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 <= value < 1):
@@ -234,6 +246,7 @@ class SolverConfig:
                 self.atol,
                 self.max_it,
                 self.ksp_rtol,
+                self.lagged_lu_max_its,
                 self.reuse_factorisation,
                 tuple(sorted(self.petsc_options.items())),
             )

@@ -96,9 +96,11 @@ class FormInputs:
 
 
 def split(config: FluidConfig, U):
-    """(v, p, a) of a mixed Function or TestFunction; a is None with one fluid."""
-    parts = ufl.split(U)
-    return (parts[0], parts[1], parts[2]) if config.two_fluids else (parts[0], parts[1], None)
+    """(v, p, a) of the state (a Function or TestFunction on the blocked space whose node
+    values are (v_1..v_d, p[, a])); a is None with one fluid."""
+    gdim = U.ufl_shape[0] - (2 if config.two_fluids else 1)
+    v = ufl.as_vector([U[i] for i in range(gdim)])
+    return v, U[gdim], (U[gdim + 1] if config.two_fluids else None)
 
 
 def build_terms(f: FormInputs) -> dict[str, ufl.Form]:

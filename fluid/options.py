@@ -6,6 +6,8 @@ options are read once, when this module is imported, before any solver writes it
 
 Linear solvers:
     ``mumps``: ``ksp_type preonly``, ``pc_type lu`` with MUMPS (robust default).
+    ``lagged_lu``: GMRES preconditioned by a MUMPS LU kept over Newton iterations and steps
+    (``fluid.solver.LaggedFactorisation`` decides when to refactorise).
     ``fieldsplit``: FGMRES with a Schur-complement fieldsplit, [v, a] by block-Jacobi ILU(1) and
     p by GAMG on the selfp approximation of the Schur complement (a lower factorisation).
 """
@@ -36,14 +38,23 @@ def default_options(cfg: SolverConfig) -> dict[str, str]:
     if cfg.reuse_factorisation:
         opts["snes_lag_jacobian"] = str(cfg.max_it + 1)
         opts["snes_lag_preconditioner"] = str(cfg.max_it + 1)
+    lu = {
+        "pc_type": "lu",
+        "pc_factor_mat_solver_type": "mumps",
+        "mat_mumps_icntl_14": "200",
+        "mat_mumps_icntl_24": "1",
+    }
     if cfg.linear == "mumps":
+        opts |= {"ksp_type": "preonly"} | lu
+    elif cfg.linear == "lagged_lu":  # the PC is fluid.solver.LaggedFactorisation
         opts |= {
-            "ksp_type": "preonly",
-            "pc_type": "lu",
-            "pc_factor_mat_solver_type": "mumps",
-            "mat_mumps_icntl_14": "200",
-            "mat_mumps_icntl_24": "1",
-        }
+            "ksp_type": "gmres",
+            "ksp_rtol": repr(cfg.ksp_rtol),
+            "ksp_atol": "1e-14",
+            "ksp_max_it": "200",
+            "ksp_gmres_restart": "200",
+            "lu_ksp_type": "preonly",
+        } | {"lu_" + key: value for key, value in lu.items()}
     else:
         opts |= {
             "ksp_type": "fgmres",
@@ -86,10 +97,10 @@ def clear_options(options: dict[str, str]) -> None:
 
 
 def fieldsplit_sets(W, maps) -> tuple:
-    """PETSc index sets (``u`` = v and a, ``p``) of the owned dofs of the mixed space."""
-    index_map = W.dofmap.index_map
-    n_owned = index_map.size_local
-    start = index_map.local_range[0]
+    """PETSc index sets (``u`` = v and a, ``p``) of the owned dofs of the state space."""
+    index_map, bs = W.dofmap.index_map, W.dofmap.index_map_bs
+    n_owned = index_map.size_local * bs
+    start = index_map.local_range[0] * bs
     comm = W.mesh.comm
 
     def owned(mapping):

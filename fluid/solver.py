@@ -9,7 +9,6 @@ import logging
 import time as _time
 from dataclasses import dataclass
 
-import basix.ufl
 import dolfinx
 import dolfinx.fem.petsc
 import numpy as np
@@ -20,7 +19,7 @@ from petsc4py import PETSc
 from fluid.boundary import build_boundaries
 from fluid.config import FluidConfig
 from fluid.expression import compile_expression
-from fluid.forms import FormInputs, build_terms, residual
+from fluid.forms import FormInputs, build_terms, residual, split
 from fluid.hydrostatic import HydrostaticPressure
 from fluid.mixture import MixtureLaw
 from fluid.options import apply_options, clear_options, default_options, fieldsplit_sets
@@ -72,6 +71,71 @@ class _Assembly:
             snes, x, J, P, u=self.U, jacobian=self.J, preconditioner=None, bcs=self.bcs
         )
         self.timing["assembly"] += _time.perf_counter() - start
+
+
+def _state_spaces(mesh, two_fluids: bool):
+    """The state space W, P1 with (v_1..v_d, p[, a]) at each node (block storage), the P1
+    spaces of v, p and a, and each one's dof positions in W (local indices, ghosts included)."""
+    gdim = mesh.geometry.dim
+    components = gdim + (2 if two_fluids else 1)
+    W = dolfinx.fem.functionspace(mesh, ("Lagrange", 1, (components,)))
+    V = dolfinx.fem.functionspace(mesh, ("Lagrange", 1, (gdim,)))
+    spaces = [V] + [
+        dolfinx.fem.functionspace(mesh, ("Lagrange", 1)) for _ in range(components - gdim)
+    ]
+    # the maps below need W, V, Q numbering the nodes alike (dolfinx blocks one scalar layout)
+    index_map = W.dofmap.index_map
+    nodes = np.arange(index_map.size_local + index_map.num_ghosts, dtype=np.int32)
+    for space in spaces:
+        if not np.array_equal(space.tabulate_dof_coordinates(), W.tabulate_dof_coordinates()):
+            raise RuntimeError("fluid: the P1 spaces do not number the mesh nodes alike")
+    maps = [(nodes[:, None] * components + np.arange(gdim, dtype=np.int32)).ravel()]
+    maps += [nodes * components + gdim + k for k in range(components - gdim)]
+    return W, spaces, maps
+
+
+class LaggedFactorisation:
+    """The preconditioner of ``linear = "lagged_lu"``: a MUMPS LU of a copy of the Jacobian,
+    kept over Newton iterations and time steps (a petsc4py ``python`` PC context).
+
+    The copy is refreshed and refactorised at the next Newton iteration when requested: at the
+    start, after a step whose GMRES needed more than ``lagged_lu_max_its`` iterations per Newton
+    iteration, and after a failed attempt. ``fresh`` tells whether the current attempt has
+    refactorised; ``factorisations`` counts them. The inner solver's options have the prefix
+    ``fluid_lu_``.
+    """
+
+    def __init__(self, comm, max_its: int):
+        self.max_its = max_its
+        self.ksp = PETSc.KSP().create(comm)
+        self.ksp.setOptionsPrefix("fluid_lu_")
+        self.matrix = None
+        self.requested, self.fresh, self.factorisations = True, False, 0
+
+    def request(self) -> None:
+        self.requested = True
+
+    def setUp(self, pc) -> None:  # noqa: N802 (petsc4py's name)
+        if not self.requested:
+            return
+        operator, _ = pc.getOperators()
+        if self.matrix is None:
+            self.matrix = operator.duplicate(copy=True)
+            self.ksp.setOperators(self.matrix)
+            self.ksp.setFromOptions()
+        else:
+            operator.copy(self.matrix, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            self.ksp.setOperators(self.matrix)
+        self.ksp.setUp()
+        self.requested, self.fresh = False, True
+        self.factorisations += 1
+
+    def apply(self, pc, x, y) -> None:
+        self.ksp.solve(x, y)
+
+    def after_solve(self, newton_its: int, linear_its: int) -> None:
+        if linear_its > self.max_its * max(newton_its, 1):
+            self.requested = True
 
 
 class FluidSolverError(RuntimeError):
@@ -131,16 +195,7 @@ class FluidSolver:
             raise ValueError(
                 f"gravity: needs {gdim} components on a {gdim}D mesh (got {config.gravity!r})"
             )
-        cell = mesh.basix_cell()
-        p1v = basix.ufl.element("Lagrange", cell, 1, shape=(gdim,))
-        p1 = basix.ufl.element("Lagrange", cell, 1)
-        parts = [p1v, p1, p1] if config.two_fluids else [p1v, p1]
-        self.W = dolfinx.fem.functionspace(mesh, basix.ufl.mixed_element(parts))
-        self._spaces, self._maps = [], []
-        for i in range(len(parts)):
-            Vi, mapping = self.W.sub(i).collapse()
-            self._spaces.append(Vi)
-            self._maps.append(np.asarray(mapping, dtype=np.int32).ravel())
+        self.W, self._spaces, self._maps = _state_spaces(mesh, config.two_fluids)
         V, Q = self._spaces[0], self._spaces[1]
 
         self.U = dolfinx.fem.Function(self.W, name="fluid_state")
@@ -168,7 +223,7 @@ class FluidSolver:
         self._set_porosity(porosity)
         self._set_initial_state()
 
-        self.boundary = build_boundaries(domain, config, self.W, self.time)
+        self.boundary = build_boundaries(domain, config, self.W, V, self.time)
         bcs = list(self.boundary.bcs)
         reference = self._pressure_reference()
         if not self.boundary.outlets:
@@ -178,7 +233,7 @@ class FluidSolver:
         self.hydrostatic = None
         self._p_h1 = dolfinx.fem.Function(Q)
         if config.hydrostatic_split:
-            a_n = ufl.split(self.U_n)[2] if config.two_fluids else None
+            a_n = self.parts(self.U_n)[2]
             self.hydrostatic = HydrostaticPressure(
                 mesh, self.mixture, a_n, self.gravity, self.pressure_reference_point
             )
@@ -258,7 +313,7 @@ class FluidSolver:
         candidates = [c for c in self.comm.allgather(best) if c is not None]
         point = np.array(min(candidates)[3:])
         self.pressure_reference_point = point
-        W1 = self.W.sub(1)
+        W1 = self.W.sub(self.mesh.geometry.dim)
         dofs = dolfinx.fem.locate_dofs_geometrical(
             (W1, Q),
             lambda x: (
@@ -273,6 +328,11 @@ class FluidSolver:
             F, self.U, bcs=self.bcs, petsc_options_prefix="fluid_"
         )
         self.snes = self.problem.solver
+        # block (node) storage: inserting an element matrix costs a quarter of AIJ's; the
+        # fieldsplit needs index sets that are not whole blocks, so it keeps AIJ
+        kind = "baij" if cfg.linear in ("mumps", "lagged_lu") else None
+        self.jacobian_matrix = dolfinx.fem.petsc.create_matrix(self.problem.J, kind=kind)
+        self.jacobian_matrix.setOptionsPrefix("fluid_A_")
         self._options = default_options(cfg) | dict(cfg.petsc_options)
         apply_options(self._options)
         self.snes.setFromOptions()
@@ -281,7 +341,7 @@ class FluidSolver:
             self.snes.getKSP().getPC().setFieldSplitIS(*fieldsplit_sets(self.W, self._maps))
         self._timing = {"assembly": 0.0}
         V0_map = self._maps[0]
-        n_owned = self.W.dofmap.index_map.size_local
+        n_owned = self.W.dofmap.index_map.size_local * self.W.dofmap.index_map_bs
         owned = V0_map < n_owned
         callbacks = _Assembly(
             U=self.U,
@@ -296,24 +356,27 @@ class FluidSolver:
         # the SNES holds the callbacks; they must not hold the solver (a reference cycle would
         # let the garbage collector destroy PETSc objects at different times on each rank)
         self.snes.setFunction(callbacks.residual, self.problem.b)
-        self.snes.setJacobian(callbacks.jacobian, self.problem.A, None)
+        self.snes.setJacobian(callbacks.jacobian, self.jacobian_matrix, None)
+        self.factorisation = None
+        if cfg.linear == "lagged_lu":
+            self.factorisation = LaggedFactorisation(self.comm, cfg.lagged_lu_max_its)
+            pc = self.snes.getKSP().getPC()
+            pc.setType(PETSc.PC.Type.PYTHON)
+            pc.setPythonContext(self.factorisation)
 
     def _build_diagnostics(self):
         mesh, cfg = self.mesh, self.config
         dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 2})
         n = ufl.FacetNormal(mesh)
-        v = ufl.split(self.U)[0]
+        v, _, a = self.parts()
         self._form_phi = dolfinx.fem.form(self.phi * dx)
-        self._form_aphi = (
-            dolfinx.fem.form(ufl.split(self.U)[2] * self.phi * dx) if cfg.two_fluids else None
-        )
+        self._form_aphi = dolfinx.fem.form(a * self.phi * dx) if cfg.two_fluids else None
         self._form_rates = {}
         for name in self.domain.boundaries:
             ds = self.domain.ds(name)
             vn = ufl.dot(v, n)
             forms = {"volume": dolfinx.fem.form(vn * ds)}
             if cfg.two_fluids:
-                a = ufl.split(self.U)[2]
                 a_in = self.boundary.inflow_concentration.get(name, a)
                 forms["phase"] = dolfinx.fem.form(
                     (a * 0.5 * (vn + abs(vn)) + a_in * 0.5 * (vn - abs(vn))) * ds
@@ -321,7 +384,7 @@ class FluidSolver:
             self._form_rates[name] = forms
         V_dg = dolfinx.fem.functionspace(mesh, ("DG", 0))
         self._rate_cells = dolfinx.fem.Function(V_dg)
-        u = ufl.split(self.U)[0] / self.phi
+        u = v / self.phi
         self._rate_expr = dolfinx.fem.Expression(
             advective_rate(mesh, u) / 2, V_dg.element.interpolation_points
         )
@@ -408,6 +471,11 @@ class FluidSolver:
             for index, part in enumerate(("v", "p", "a")[: len(self._spaces)]):
                 yield f"{level}_{part}", U, index
 
+    def parts(self, U=None):
+        """UFL (v, p, a) of ``U`` (the current state by default); a is None with one fluid.
+        p is the pressure less its hydrostatic part p_h (see fluid.hydrostatic)."""
+        return split(self.config, self.U if U is None else U)
+
     def _update_hydrostatic(self):
         if getattr(self, "hydrostatic", None) is None:
             return
@@ -449,6 +517,11 @@ class FluidSolver:
                 f"(dt = {h:.3g} s): SNES reason {_REASONS.get(reason, reason)} ({reason}) "
                 f"after {its} iterations"
             )
+            lu = self.factorisation
+            if lu is not None and not lu.fresh:  # first retry the same dt with a new LU
+                lu.request()
+                log.info("%s with a lagged LU; retrying with a new factorisation", message)
+                continue
             if not scheme.adaptive or halvings >= scheme.max_halvings:
                 self.phi.x.array[:] = phi_end
                 raise FluidSolverError(message)
@@ -488,6 +561,8 @@ class FluidSolver:
             self._update_hydrostatic()
         if self._cellwise is not None:
             self._cellwise.update()
+        if self.factorisation is not None:
+            self.factorisation.fresh = False
         apply_options(self._options)
         try:
             self.problem.solve()
@@ -496,6 +571,8 @@ class FluidSolver:
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
         lin = self.snes.getLinearSolveIterations()
+        if self.factorisation is not None:
+            self.factorisation.after_solve(its, lin)
         finite = self.comm.allreduce(bool(np.all(np.isfinite(self.U.x.array))), MPI.LAND)
         if reason <= 0 or not finite:
             self.U.x.array[:] = self.U_n.x.array

@@ -1,0 +1,74 @@
+"""The linear solver options give the same Newton solution: MUMPS LU each iteration, GMRES
+with a lagged LU (refactorised only on request), and the Schur fieldsplit; block storage."""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fluid import BoundaryCondition, FluidConfig, FluidSolver, Phase, SolverConfig
+from meshes import MeshSpec, build_mesh
+
+WATER = Phase("water", 1000.0, 1e-3)
+AIR = Phase("air", 1.2, 1.8e-5)
+
+
+def _run(linear, steps=6, two_fluids=True, **solver):
+    """A lid-driven box, with a wavy water|air interface (two fluids) or water only."""
+    domain = build_mesh(MeshSpec(dim=2, size=(0.02, 0.02), cell_size=2e-3), MPI.COMM_WORLD)
+    walls = {name: BoundaryCondition("no_slip") for name in ("bottom", "left", "right")}
+    fluids = (
+        {
+            "phases": (WATER, AIR),
+            "initial_concentration": "where(y < 0.01 + 0.002*cos(314*x), 1, 0)",
+        }
+        if two_fluids
+        else {"phases": (WATER,)}
+    )
+    config = FluidConfig(
+        **fluids,
+        boundaries={**walls, "top": BoundaryCondition("velocity", velocity=("0.01", "0"))},
+        solver=SolverConfig(linear=linear, **solver),
+    )
+    fluid = FluidSolver(domain, config)
+    stats = [fluid.step(2e-3) for _ in range(steps)]
+    parts = [fluid.v.x.array, fluid.p.x.array] + ([fluid.a.x.array] if two_fluids else [])
+    return fluid, stats, np.concatenate(parts)
+
+
+@pytest.mark.mpi
+def test_lagged_lu_and_fieldsplit_match_mumps():
+    reference, _, u_ref = _run("mumps")
+    assert reference.jacobian_matrix.getType().endswith("baij")
+    scale = np.abs(u_ref).max()
+    lagged, stats, u_lagged = _run("lagged_lu")
+    fieldsplit, _, u_split = _run("fieldsplit")
+    comm = MPI.COMM_WORLD
+    err_lagged = comm.allreduce(float(np.abs(u_lagged - u_ref).max()), MPI.MAX) / scale
+    err_split = comm.allreduce(float(np.abs(u_split - u_ref).max()), MPI.MAX) / scale
+    if comm.rank == 0:
+        print(f"\nlagged LU vs MUMPS {err_lagged:.2e}, fieldsplit vs MUMPS {err_split:.2e} (rel)")
+        print("lagged LU: factorisations", lagged.factorisation.factorisations, "for",
+              sum(s.newton_its for s in stats), "Newton iterations")  # fmt: skip
+    assert err_lagged < 1e-8 and err_split < 1e-6
+    # at most one LU per step (the interface moves: GMRES needs ~15 iterations per Newton
+    # iteration with the step's first LU), yet Newton converges as with MUMPS
+    assert lagged.factorisation.factorisations <= len(stats)
+    assert all(s.reason > 0 for s in stats)
+
+
+def test_lagged_lu_keeps_one_factorisation_for_one_fluid_and_renews_it_on_request():
+    lazy, stats, u_lazy = _run("lagged_lu", steps=8, two_fluids=False)
+    _, _, u_ref = _run("mumps", steps=8, two_fluids=False)
+    assert lazy.factorisation.factorisations == 1
+    assert np.abs(u_lazy - u_ref).max() < 1e-8 * np.abs(u_ref).max()
+    # one GMRES iteration per Newton iteration allowed: the LU is renewed after every step
+    eager, _, _ = _run("lagged_lu", steps=8, two_fluids=False, lagged_lu_max_its=1)
+    assert eager.factorisation.factorisations > 1
+    assert all(s.reason > 0 for s in stats)
+
+
+def test_bad_solver_values_name_their_field():
+    with pytest.raises(ValueError, match=r"^linear: must be 'mumps', 'lagged_lu' or"):
+        SolverConfig(linear="lu")
+    with pytest.raises(ValueError, match=r"^lagged_lu_max_its: must be an integer >= 1"):
+        SolverConfig(lagged_lu_max_its=0)

@@ -122,7 +122,7 @@ def _migflow_python():
     return python
 
 
-def cavity_worker(args, petsc_options=None):
+def cavity_worker(args, petsc_options=None, linear="mumps"):
     """sparge on the lid-driven cavity (the same scene as bench/migflow_cavity.py);
     ``{"snes_type": "ksponly"}`` makes it one Newton iteration per step, as MigFlow does."""
     try:
@@ -140,7 +140,7 @@ def cavity_worker(args, petsc_options=None):
         phases=(Phase("water", 1000.0, 1e-3),),
         gravity=(0.0, 0.0),
         boundaries={**walls, "top": BoundaryCondition("velocity", velocity=("0.01", "0"))},
-        solver=SolverConfig(petsc_options=petsc_options or {}),
+        solver=SolverConfig(linear=linear, petsc_options=petsc_options or {}),
     )
     solver = FluidSolver(domain, config)
     solver.step(args.dt)
@@ -176,13 +176,21 @@ def migflow_comparison(args, env):
         print(f"MigFlow comparison skipped: its run failed ({run.stderr[-500:]})")
         return None
     migflow = json.loads(lines[-1])
-    ours = cavity_worker(args)
+    # converged Newton (MUMPS each iteration; GMRES with a lagged LU) and one Newton
+    # iteration per step, which is what MigFlow does
+    ours = {
+        "newton_mumps": cavity_worker(args),
+        "newton_lagged_lu": cavity_worker(args, linear="lagged_lu"),
+        "one_newton_mumps": cavity_worker(args, {"snes_type": "ksponly"}),
+    }
     result = {
         "cell_size": args.cavity_h,
         "dt": args.dt,
         "migflow": migflow,
         "sparge": ours,
-        "ratio_sparge_over_migflow": ours["step_s"] / migflow["step_s"],
+        "ratio_sparge_over_migflow": {
+            name: row["step_s"] / migflow["step_s"] for name, row in ours.items()
+        },
     }
     print(json.dumps(result))
     return result
@@ -194,7 +202,7 @@ def main():
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--sizes", nargs="+", default=None, choices=list(SIZES))
     p.add_argument("--fluids", type=int, nargs="+", default=[1, 2])
-    p.add_argument("--linear", nargs="+", default=["mumps", "fieldsplit"])
+    p.add_argument("--linear", nargs="+", default=["mumps", "lagged_lu", "fieldsplit"])
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--warmup", type=int, default=2)
     p.add_argument("--dt", type=float, default=1e-3)

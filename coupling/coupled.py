@@ -188,6 +188,7 @@ class CoupledSimulation:
         self.t = 0.0
         self.steps_done = 0
         self.removed_total = 0
+        self.removed_through_walls = 0  # removed grains that were not beyond an outlet
         self.initialised = False
 
     # ------------------------------------------------------------------ lifecycle
@@ -594,14 +595,43 @@ class CoupledSimulation:
             self._refuse_outside(location)
         keep = np.ones(self.state.n, dtype=bool)
         keep[location.outside] = False
+        through_walls = int(np.count_nonzero(~self._beyond_open_side(self.state.x[~keep])))
         self.ledger.lost += self.debt[~keep].sum(axis=0)
         self._keep_grains(keep)
         self.location = self.locator.locate(self.state.x)
         removed = int((~keep).sum())
         self.removed_total += removed
+        self.removed_through_walls += through_walls
         log.info("%d grain(s) left the domain at t = %.6g s (%d so far)", removed, self.t,
                  self.removed_total)  # fmt: skip
+        if through_walls:
+            log.warning(
+                "%d grain(s) crossed a wall at t = %.6g s (%d so far): contacts too stiff or "
+                "too fast for the grain step (fewer than grains_substeps?)",
+                through_walls, self.t, self.removed_through_walls,
+            )  # fmt: skip
         return removed
+
+    def _beyond_open_side(self, x: np.ndarray) -> np.ndarray:
+        """Whether each point lies beyond a side of a generated box that is not a wall (an
+        outlet); points of a file mesh count as beyond one (no walls to tell)."""
+        spec = self.scene.mesh
+        if spec.file is not None:
+            return np.ones(x.shape[0], dtype=bool)
+        from meshes import SIDE_NAMES
+
+        fluid = self.scene.fluid
+        lo, hi = np.array(spec.lower), np.array(spec.upper)
+        axes = {"left": 0, "right": 0, "bottom": 1, "top": 1, "back": 2, "front": 2}
+        beyond = np.zeros(x.shape[0], dtype=bool)
+        for name in SIDE_NAMES[self.dim]:
+            bc = None if fluid is None else fluid.boundaries.get(name)
+            if bc is None or bc.kind != "outlet":
+                continue
+            axis = axes[name]
+            upper = name in ("right", "top", "front")
+            beyond |= x[:, axis] > hi[axis] if upper else x[:, axis] < lo[axis]
+        return beyond
 
     def _keep_grains(self, keep: np.ndarray) -> None:
         from grains.solver import GrainSolver
@@ -706,6 +736,7 @@ class CoupledSimulation:
             "dt": self.scene.time.dt,
             "steps_done": self.steps_done,
             "removed_total": self.removed_total,
+            "removed_through_walls": self.removed_through_walls,
         }
         if self.fluid is not None:
             fields, metadata["fluid"] = self.fluid.checkpoint()
@@ -785,6 +816,7 @@ class CoupledSimulation:
         self.t = float(metadata["t"])
         self.steps_done = int(metadata["steps_done"])
         self.removed_total = int(metadata["removed_total"])
+        self.removed_through_walls = int(metadata.get("removed_through_walls", 0))
         self.fluid_at_grains = None
         if metadata.get("dt") != self.scene.time.dt:
             log.warning(

@@ -503,7 +503,9 @@ def simulate(scene: Scene, run) -> dict:
         "grains_initial": n0,
         "grains_final": int(sim.state.n),
         "grains_removed": sim.removed_total,
-        "grains_conserved": n0 == sim.state.n + sim.removed_total,
+        "grains_through_walls": sim.removed_through_walls,
+        "grains_conserved": n0 == sim.state.n + sim.removed_total
+        and sim.removed_through_walls == 0,
         "a_min": a_range[0],
         "a_max": a_range[1],
         "finite": bool(np.isfinite(sim.fluid.v.x.array).all() and np.isfinite(sim.state.x).all()),

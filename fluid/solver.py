@@ -496,6 +496,7 @@ class FluidSolver:
         phi_end = self.phi.x.array.copy()
         t_start, t_end = self.t, self.t + dt
         h, done, halvings, failures = dt, 0.0, 0, 0
+        skip_start_up = False
         totals = {"newton": 0, "linear": 0, "substeps": 0}
         self._timing["assembly"] = 0.0
         wall = _time.perf_counter()
@@ -504,6 +505,11 @@ class FluidSolver:
             h = min(h, dt - done)
             frac = (done + h) / dt
             self.phi.x.array[:] = phi_start + frac * (phi_end - phi_start)
+            started_up = self._needs_start_up() and not skip_start_up
+            if started_up:
+                its, lin = self._start_up(h)
+                totals["newton"] += its
+                totals["linear"] += lin
             ok, its, lin, reason = self._attempt(h)
             totals["newton"] += its
             totals["linear"] += lin
@@ -517,6 +523,10 @@ class FluidSolver:
                 f"(dt = {h:.3g} s): SNES reason {_REASONS.get(reason, reason)} ({reason}) "
                 f"after {its} iterations"
             )
+            if started_up:  # the predicted viscosity can throw Newton off: try without it
+                skip_start_up = True
+                log.info("%s after the start-up prediction; retrying without it", message)
+                continue
             lu = self.factorisation
             if lu is not None and not lu.fresh:  # first retry the same dt with a new LU
                 lu.request()
@@ -540,6 +550,41 @@ class FluidSolver:
             assembly_s=self._timing["assembly"],
             solve_s=total - self._timing["assembly"],
         )
+
+    def _needs_start_up(self) -> bool:
+        stab = self.config.stabilisation
+        return (
+            self._cellwise is not None
+            and self.config.two_fluids
+            and stab.discontinuity_capturing
+            and self.steps_done == 0
+            and self._dt_prev is None
+        )
+
+    def _start_up(self, dt: float) -> tuple[int, int]:
+        """The first step has no previous residual for the lagged YZbeta viscosity (it would be
+        zero, and an inlet front would overshoot: a = 1.039 after one step at phi = 0.2 and
+        1.08 in the quick air-injection run). A provisional step gives that residual; the
+        state goes back and the step is redone with the viscosity it gave (tau as usual).
+        Returns the provisional Newton and linear iterations."""
+        fields = (self.U, self.U_n, self.U_nm1, self.phi_n, self.phi_nm1)
+        saved = [f.x.array.copy() for f in fields]
+        scalars = (self.t, self.steps_done, self._dt_prev)
+        ok, its, lin, _ = self._attempt(dt)
+        nu_dc = None
+        if ok:  # U_n is the provisional state, U_nm1 the initial one, dt unchanged
+            self._cellwise.update()
+            nu_dc = self._cellwise.column("nu_dc").copy()
+        for f, values in zip(fields, saved, strict=True):
+            f.x.array[:] = values
+        self.t, self.steps_done, self._dt_prev = scalars
+        self.time.value = self.t
+        self._update_views()
+        if nu_dc is not None:  # tau from the initial state as usual; only nu_dc is predicted
+            self._cellwise.update()
+            self._cellwise.column("nu_dc")[:] = nu_dc
+            self._cellwise.hold()
+        return its, lin
 
     def _attempt(self, dt: float):
         """One Newton solve over ``dt``; accepted (state shifted) only if it converged."""

@@ -16,6 +16,7 @@ expressions at each quadrature point of each Newton iteration.
 """
 
 import dolfinx
+import numpy as np
 import ufl
 
 
@@ -64,9 +65,21 @@ class CellwiseParameters:
         self._owned = owned
         self._inverse_volume = 1.0 / volumes[:owned]
         self.fields = {name: self.values[i] for i, name in enumerate(names)}
+        self.names = names
+
+    def column(self, name: str) -> np.ndarray:
+        """A view of one parameter's cell values (owned and ghost cells)."""
+        return self.values.x.array.reshape(-1, len(self.names))[:, self.names.index(name)]
+
+    def hold(self) -> None:
+        """Keep the current values through the next ``update()`` (set by the start-up)."""
+        self._held = True
 
     def update(self) -> None:
         """Average the expressions with the current values of their inputs (collective)."""
+        if getattr(self, "_held", False):
+            self._held = False
+            return
         integrals = dolfinx.fem.assemble_vector(self._integrals).array
         n = self._owned
         self.values.x.array[:n] = integrals[:n] * self._inverse_volume

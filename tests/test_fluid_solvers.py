@@ -50,9 +50,11 @@ def test_lagged_lu_and_fieldsplit_match_mumps():
         print("lagged LU: factorisations", lagged.factorisation.factorisations, "for",
               sum(s.newton_its for s in stats), "Newton iterations")  # fmt: skip
     assert err_lagged < 1e-8 and err_split < 1e-6
-    # at most one LU per step (the interface moves: GMRES needs ~15 iterations per Newton
-    # iteration with the step's first LU), yet Newton converges as with MUMPS
-    assert lagged.factorisation.factorisations <= len(stats)
+    # at most one LU per Newton solve (the interface moves: GMRES needs ~15 iterations per
+    # Newton iteration with the step's first LU); the solves: one per step, one per rejected
+    # attempt and the first step's start-up prediction
+    solves = sum(1 + s.failures for s in stats) + 1
+    assert lagged.factorisation.factorisations <= solves
     assert all(s.reason > 0 for s in stats)
 
 

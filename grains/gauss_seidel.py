@@ -234,6 +234,25 @@ def _normal_delassus(B, C, ci, cj, active, count, dim, d, dv, q):
 
 
 @numba.njit(cache=True)
+def _normal_residual(B, C, ci, cj, active, count, dim):
+    """The largest violation [m/s] of the normal conditions of the active contacts: |u_n +
+    gap/dt| where pn > 0, the approach -(u_n + gap/dt) > 0 where pn = 0 (inf if not finite)."""
+    col_b = dim
+    col_pn = dim + 4
+    worst = 0.0
+    for e in range(count):
+        k = active[e]
+        un = C[k, col_b]
+        for c in range(dim):
+            un += (B[cj[k], c] - B[ci[k], c]) * C[k, c]
+        value = abs(un) if C[k, col_pn] > 0.0 else max(0.0, -un)
+        if not np.isfinite(value):
+            return np.inf
+        worst = max(worst, value)
+    return worst
+
+
+@numba.njit(cache=True)
 def _normal_correction(B, C, ci, cj, active, count, tol, dim, dv):
     """Solve the normal impulses of the active contacts as equalities (u_n + gap/dt = 0, the
     tangential impulses frozen) by Jacobi-preconditioned conjugate gradients until every
@@ -262,6 +281,8 @@ def _normal_correction(B, C, ci, cj, active, count, tol, dim, dv):
         r0 = max(r0, abs(r[e]))
     max_cg = 20 * int(np.sqrt(count)) + 50
     it = 0
+    best = r0
+    x_best = np.zeros(count)
     while it < max_cg and r0 >= tol:
         _normal_delassus(B, C, ci, cj, active, count, dim, d, dv, q)
         dq = 0.0
@@ -276,7 +297,12 @@ def _normal_correction(B, C, ci, cj, active, count, tol, dim, dv):
             r[e] -= a * q[e]
             rmax = max(rmax, abs(r[e]))
         it += 1
-        if rmax < tol:
+        if rmax < best:
+            best = rmax
+            x_best[:] = x
+        # singular W (redundant contacts) with an inconsistent right-hand side: CG runs off;
+        # stop there and keep the best iterate
+        if rmax < tol or not rmax < 1e2 * best:
             break
         rz_new = 0.0
         for e in range(count):
@@ -286,10 +312,12 @@ def _normal_correction(B, C, ci, cj, active, count, tol, dim, dv):
         rz = rz_new
         for e in range(count):
             d[e] = z[e] + beta * d[e]
+    if not best < r0:
+        return it
     for e in range(count):
         k = active[e]
         pn0 = C[k, col_pn]
-        pn = max(0.0, pn0 + x[e])
+        pn = max(0.0, pn0 + x_best[e])
         lim = C[k, col_mu] * pn
         if dim == 2:
             pt0 = C[k, 7]
@@ -328,6 +356,7 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim):
     solves = 0
     cg = 0
     res = 0.0
+    use_cg = True
     while sweeps < max_iter:
         res = _sweep(B, C, ci, cj, dim, everything, nc)
         sweeps += 1
@@ -339,7 +368,20 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim):
             if C[k, col_pn] > 0.0 and C[k, col_mn] > 0.0:
                 active[count] = k
                 count += 1
-        cg += _normal_correction(B, C, ci, cj, active, count, tol, dim, dv)
+        # with redundant contacts (a hyperstatic packing) the Delassus matrix is singular and
+        # CG can run off (measured: 6e26 m/s in the quick air-injection bed, 7e157 on a
+        # frictionless pile with far candidates): a correction that multiplies the normal
+        # residual by more than 100 is undone and the rest of the solve is plain sweeps
+        # (a factor 2 undid useful corrections: a dense bed no longer settled within the cap)
+        if use_cg:
+            before = _normal_residual(B, C, ci, cj, active, count, dim)
+            B_saved = B.copy()
+            C_saved = C.copy()
+            cg += _normal_correction(B, C, ci, cj, active, count, tol, dim, dv)
+            if not _normal_residual(B, C, ci, cj, active, count, dim) <= 100.0 * before + tol:
+                B[:] = B_saved
+                C[:] = C_saved
+                use_cg = False
         for _ in range(ACTIVE_SWEEPS):
             if sweeps >= max_iter:
                 break

@@ -49,6 +49,7 @@ because the grains use G (the projection that the fluid's (1 - phi) grad p integ
 
 import dataclasses
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -65,6 +66,8 @@ log = logging.getLogger("sparge")
 BUILD_STEPS = ("mesh", "fluid", "grains", "locator", "porosity")
 #: the name of the checkpoint in a run folder (``output.checkpoint_every``)
 CHECKPOINT_NAME = "checkpoint.h5"
+#: cap on the grain sub-steps per fluid step chosen from the grain and fluid speeds
+MAX_GRAIN_SUBSTEPS = 64
 
 DragLaw = Literal["di_felice", "schiller_naumann", "stokes", "ergun_wen_yu", "ergun"]
 
@@ -189,6 +192,8 @@ class CoupledSimulation:
         self.steps_done = 0
         self.removed_total = 0
         self.removed_through_walls = 0  # removed grains that were not beyond an outlet
+        self.adapted_steps = 0  # steps that took more grain sub-steps than the scene's
+        self.grain_substeps_last = self.scene.time.grain_substeps
         self.initialised = False
 
     # ------------------------------------------------------------------ lifecycle
@@ -457,7 +462,12 @@ class CoupledSimulation:
             volume = self.grain_volume
             pressure_force = -volume[:, None] * at_new.grad_p
             pressure_force[~at_new.found] = 0.0
-        # 5. grain sub-steps with the fluid frozen at (x^n, t^{n+1})
+        # 5. grain sub-steps with the fluid frozen at (x^n, t^{n+1}); more of them when grains
+        # or the fluid at them are fast: a contact list covers half the alert distance of
+        # motion per grain step, and a grain that outruns it can cross a wall (measured in the
+        # quick air-injection bed: 14 grains through the bottom at 0.3 m/s with one sub-step)
+        n_sub = self._grain_substeps(dt, n_sub, at_new)
+        self.grain_substeps_last = n_sub
         h = dt / n_sub
         received = np.zeros_like(st.v)
         grain_stats = None
@@ -584,6 +594,23 @@ class CoupledSimulation:
             return (w / s)[:, None] * total[None, :]
         self.ledger.lost += total
         return np.zeros((w.size, self.dim))
+
+    def _grain_substeps(self, dt: float, n_sub: int, fluid_at_grains) -> int:
+        """``n_sub`` or more, so that dt / n * (speed scale) stays below a quarter of the alert
+        distance; the scale is the largest grain speed or fluid speed at a grain (the same
+        on every rank). At most MAX_GRAIN_SUBSTEPS."""
+        if self.state.n == 0:
+            return n_sub
+        u = fluid_at_grains.u[fluid_at_grains.found]
+        speed = float(np.sqrt(np.max(np.sum(self.state.v**2, axis=1))))
+        if u.size:
+            speed = max(speed, float(np.sqrt(np.max(np.sum(u**2, axis=1)))))
+        speed = self.comm.allreduce(speed, op=MPI.MAX)
+        needed = math.ceil(dt * speed / (0.25 * self.grain_solver.alert))
+        chosen = int(min(max(n_sub, needed), MAX_GRAIN_SUBSTEPS))
+        if chosen > n_sub:
+            self.adapted_steps += 1
+        return chosen
 
     def _relocate(self) -> int:
         """Locate x^{n+1}; remove the grains found in no cell. Returns how many were removed."""

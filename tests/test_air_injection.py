@@ -80,11 +80,6 @@ def test_count_runs():
 
 
 @pytest.mark.mpi
-@pytest.mark.xfail(
-    strict=True,
-    reason="the concentration overshoots at the inlet (a_max 1.08 > 1.05) since porosity "
-    "relaxation stabilised the dense bed; remove this mark once the quick run holds",
-)
 def test_quick_run(comm, mpi_tmp_path):
     from coupling.cli import demo_main
 
@@ -96,7 +91,7 @@ def test_quick_run(comm, mpi_tmp_path):
     assert summary["finite"]
     assert summary["gas_volume_balance_error"] < 0.01
     assert summary["gas_injected"] == pytest.approx(summary["gas_injected_imposed"], rel=1e-6)
-    assert summary["grains_conserved"]
+    assert summary["grains_conserved"] and summary["grains_through_walls"] == 0
     assert -0.05 <= summary["a_min"] and summary["a_max"] <= 1.05
     # at the default flow rate the gas crosses the bed with little grain motion
     assert summary["mean_displacement_over_diameter"] < 0.5

@@ -170,12 +170,16 @@ class TimeScheme:
             ``max_halvings`` times, covering the requested step with sub-steps.
         max_halvings: >= 0.
         cfl_target: Courant number that ``FluidSolver.suggest_dt`` aims at, > 0.
+        cfl_substeps: ``step(dt)`` covers dt with sub-steps no longer than ``suggest_dt``
+            (measured on the state at the start of each sub-step), so that each has a
+            Courant number of about ``cfl_target`` or less; logged at debug level.
     """
 
     scheme: Literal["backward_euler", "bdf2"] = "backward_euler"
     adaptive: bool = False
     max_halvings: int = 6
     cfl_target: float = 0.5
+    cfl_substeps: bool = False
 
     def __post_init__(self):
         if self.scheme not in ("backward_euler", "bdf2"):

@@ -495,14 +495,17 @@ class FluidSolver:
         phi_start = self.phi_n.x.array.copy()
         phi_end = self.phi.x.array.copy()
         t_start, t_end = self.t, self.t + dt
-        h, done, halvings, failures = dt, 0.0, 0, 0
+        done, halvings, failures = 0.0, 0, 0
         skip_start_up = False
         totals = {"newton": 0, "linear": 0, "substeps": 0}
         self._timing["assembly"] = 0.0
         wall = _time.perf_counter()
         reason = 0
+        limit = dt  # the longest sub-step allowed after failures (halved on each)
         while done < dt * (1 - 1e-12):
-            h = min(h, dt - done)
+            h = min(limit, dt - done)
+            if scheme.cfl_substeps:
+                h = min(h, self.suggest_dt(dt - done))
             frac = (done + h) / dt
             self.phi.x.array[:] = phi_start + frac * (phi_end - phi_start)
             started_up = self._needs_start_up() and not skip_start_up
@@ -536,8 +539,8 @@ class FluidSolver:
                 self.phi.x.array[:] = phi_end
                 raise FluidSolverError(message)
             halvings += 1
-            h *= 0.5
-            log.warning("%s; retrying with dt = %.3g s", message, h)
+            limit = 0.5 * h
+            log.warning("%s; retrying with dt = %.3g s", message, limit)
         self.t = t_start + dt if abs(self.t - t_end) < 1e-9 * dt else self.t
         total = _time.perf_counter() - wall
         return StepStats(

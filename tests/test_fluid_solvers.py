@@ -74,3 +74,33 @@ def test_bad_solver_values_name_their_field():
         SolverConfig(linear="lu")
     with pytest.raises(ValueError, match=r"^lagged_lu_max_its: must be an integer >= 1"):
         SolverConfig(lagged_lu_max_its=0)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("cfl_substeps", [False, True])
+def test_cfl_substeps_cover_the_step_at_the_target_courant_number(cfl_substeps):
+    from fluid import TimeScheme
+
+    domain = build_mesh(MeshSpec(dim=2, size=(0.1, 0.02), cell_size=5e-3), MPI.COMM_WORLD)
+    config = FluidConfig(
+        phases=(WATER,),
+        gravity=(0.0, 0.0),
+        boundaries={
+            "left": BoundaryCondition("velocity", velocity=("1.0", "0")),
+            "right": BoundaryCondition("outlet"),
+            "bottom": BoundaryCondition("free_slip"),
+            "top": BoundaryCondition("free_slip"),
+        },
+        time=TimeScheme(cfl_target=0.5, cfl_substeps=cfl_substeps),
+    )
+    fluid = FluidSolver(domain, config)
+    fluid.step(1e-3)  # the plug flow is established
+    dt = 1e-2
+    courant = fluid.courant(dt)
+    stats = fluid.step(dt)
+    assert fluid.t == pytest.approx(1e-3 + dt, rel=1e-12)
+    if cfl_substeps:
+        assert stats.substeps >= courant / 0.5
+        assert fluid.courant(dt / stats.substeps) <= 0.5 * 1.05
+    else:
+        assert stats.substeps == 1 and courant > 1

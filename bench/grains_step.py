@@ -41,7 +41,7 @@ FRICTION = 0.3
 CASES = [  # (name, dim, grains across, layers, steps)
     ("2d_2400", 2, (80,), 30, 200),
     ("2d_10000", 2, (100,), 100, 100),
-    ("2d_100000", 2, (400,), 250, 20),
+    ("2d_100000", 2, (400,), 250, 3),  # MigFlow needs minutes per step here
     ("3d_12000", 3, (20, 20), 30, 50),
 ]
 QUICK = [("2d_2400", 2, (80,), 30, 40)]
@@ -105,6 +105,7 @@ def sweep_rate(solver, sweeps=20):
     C[:, 6 if solver.dim == 2 else 7 :] = 0.0
     nc = C.shape[0]
     everything = np.arange(nc)
+    _sweep(B.copy(), C.copy(), solver._ci, solver._cj, solver.dim, everything, nc)  # load
     c0 = time.thread_time()
     for _ in range(sweeps):
         _sweep(B, C, solver._ci, solver._cj, solver.dim, everything, nc)

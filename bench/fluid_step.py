@@ -122,7 +122,7 @@ def _migflow_python():
     return python
 
 
-def cavity_worker(args, petsc_options=None, linear="mumps"):
+def cavity_worker(args, petsc_options=None, linear="mumps", reuse=False):
     """sparge on the lid-driven cavity (the same scene as bench/migflow_cavity.py);
     ``{"snes_type": "ksponly"}`` makes it one Newton iteration per step, as MigFlow does."""
     try:
@@ -140,7 +140,9 @@ def cavity_worker(args, petsc_options=None, linear="mumps"):
         phases=(Phase("water", 1000.0, 1e-3),),
         gravity=(0.0, 0.0),
         boundaries={**walls, "top": BoundaryCondition("velocity", velocity=("0.01", "0"))},
-        solver=SolverConfig(linear=linear, petsc_options=petsc_options or {}),
+        solver=SolverConfig(
+            linear=linear, reuse_factorisation=reuse, petsc_options=petsc_options or {}
+        ),
     )
     solver = FluidSolver(domain, config)
     solver.step(args.dt)
@@ -181,6 +183,8 @@ def migflow_comparison(args, env):
     ours = {
         "newton_mumps": cavity_worker(args),
         "newton_lagged_lu": cavity_worker(args, linear="lagged_lu"),
+        # and the Jacobian of a step's first Newton iteration kept for its others (chord)
+        "newton_lagged_lu_chord": cavity_worker(args, linear="lagged_lu", reuse=True),
         "one_newton_mumps": cavity_worker(args, {"snes_type": "ksponly"}),
     }
     result = {

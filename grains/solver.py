@@ -95,7 +95,9 @@ class GrainSolver:
                 raise ValueError(f"{name}: must be in [0, {nmat}) (got {mats.min()}..{mats.max()})")
         self.friction = config.friction_matrix()
         alert = config.contact.alert_distance
-        self.alert = float(0.5 * state.r.min()) if alert is None else float(alert)
+        if alert is None:  # half the smallest radius (no grain left: nothing to detect)
+            alert = 0.5 * float(state.r.min()) if state.n else 0.0
+        self.alert = float(alert)
         self.tolerance = config.gauss_seidel.tolerance
         self.max_iterations = config.gauss_seidel.max_iterations
         self.cap_hits = 0
@@ -230,6 +232,10 @@ class GrainSolver:
         t0 = time.perf_counter()
         st = self.state
         n, dim = st.n, self.dim
+        if n == 0:  # every grain has left: only the walls move
+            self.walls.advance(dt)
+            self.steps += 1
+            return StepStats(0, 0.0, 0, False, 0, 0, False, 0.0, 0.0, time.perf_counter() - t0)
         ncol_w = 1 if dim == 2 else 3
         force = self._empty2 if force is None else np.ascontiguousarray(force, np.float64)
         torque = (

@@ -33,11 +33,13 @@ from mpi4py import MPI
 import meshes
 from coupling.coupled import CoupledSimulation, CouplingConfig
 from coupling.scene import Scene, TimeConfig
-from fluid import BoundaryCondition, FluidConfig, Phase
+from fluid import BoundaryCondition, FluidConfig, Phase, SolverConfig
 from grains.config import ContactConfig, GaussSeidelConfig, GrainsConfig, Material
 from grains.state import GrainState
 
 RESULTS = Path(__file__).parent / "results" / "coupled_step.json"
+#: the fluid's solver settings for every scene (``--linear``, ``--chord``)
+SOLVER = {"config": SolverConfig()}
 
 #: REFERENCES.md, "MigFlow 1.4 timings on this kind of machine (1 MKL thread, Pardiso)", ms
 MIGFLOW_PUBLISHED = {
@@ -59,7 +61,9 @@ def depot(quick: bool):
         name="depot",
         dim=2,
         mesh=meshes.MeshSpec(dim=2, size=(width, height), origin=origin, cell_size=0.02),
-        fluid=FluidConfig(phases=(Phase("water", 1000.0, 1e-3),), boundaries=bcs),
+        fluid=FluidConfig(
+            phases=(Phase("water", 1000.0, 1e-3),), boundaries=bcs, solver=SOLVER["config"]
+        ),
         grains=GrainsConfig(
             materials=(Material("grain", rho_p),),
             gauss_seidel=GaussSeidelConfig(tolerance=1e-4 * r / 1e-3),
@@ -107,7 +111,9 @@ def bubbling_bed(quick: bool):
             cell_size=0.15 * cm,
             inlets=(meshes.InletSpec(name="nozzle", width=nozzle, cell_size=0.15 * cm),),
         ),
-        fluid=FluidConfig(phases=(Phase("nitrogen", 1.204, 2e-5),), boundaries=bcs),
+        fluid=FluidConfig(
+            phases=(Phase("nitrogen", 1.204, 2e-5),), boundaries=bcs, solver=SOLVER["config"]
+        ),
         grains=GrainsConfig(
             materials=(Material("glass", rho_p),),
             contact=ContactConfig(friction=0.3),
@@ -171,7 +177,10 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--scenes", default=None, help="comma-separated: depot,bubbling_bed")
     p.add_argument("--migflow", default=None, help="python of MigFlow's venv (live depot run)")
+    p.add_argument("--linear", default="mumps", choices=["mumps", "lagged_lu", "fieldsplit"])
+    p.add_argument("--chord", action="store_true", help="reuse_factorisation (chord Newton)")
     args = p.parse_args(argv)
+    SOLVER["config"] = SolverConfig(linear=args.linear, reuse_factorisation=args.chord)
     names = args.scenes.split(",") if args.scenes else (["depot"] if args.quick else list(SCENES))
     steps = args.steps or (5 if args.quick else 30)
     comm = MPI.COMM_WORLD
@@ -180,6 +189,7 @@ def main(argv=None):
         "machine": platform.processor() or platform.machine(),
         "ranks": comm.size,
         "note": "contended 2-core machine unless rerun on a quiet one; ms per coupled step",
+        "fluid_solver": {"linear": args.linear, "reuse_factorisation": args.chord},
         "scenes": {},
     }
     for name in names:

@@ -119,13 +119,15 @@ def demo_main(
     simulate: Callable[[Scene, Run], dict],
     argv: Sequence[str] | None = None,
     description: str | None = None,
+    comm: MPI.Comm | None = None,
 ) -> dict | None:
     """Parse the common command line, build the scene, run it, write its outputs.
 
     Returns the summary (None with ``--print-scene``). A bad scene value ends the program on
-    every rank with exit status 2 and one message naming the field, before any work.
+    every rank with exit status 2 and one message naming the field, before any work. ``comm``
+    (default COMM_WORLD) is the communicator of the run: COMM_SELF runs it serially on each rank.
     """
-    comm = MPI.COMM_WORLD
+    comm = MPI.COMM_WORLD if comm is None else comm
     args = parser(description).parse_args(argv)
     configure_logging(comm)
     try:

@@ -99,3 +99,39 @@ def test_quick_run(comm, mpi_tmp_path):
         written = json.loads((out / "summary.json").read_text())
         assert written["grains_initial"] == summary["grains_initial"]
         assert (out / "history.csv").is_file() and list(out.glob("snapshot_*.png"))
+
+
+#: serial against 2-rank summaries of the quick run, relative: the grains' Gauss-Seidel stops at
+#: its cap (200 sweeps) in most steps, so the fluid's round-off differences between partitions
+#: (MUMPS, 1e-12) reach the grain positions at about 1e-3 and the concentration at about 1e-4
+#: (measured: displacements 1.0e-3, a_min 1.5e-4, a_max 3e-10, gas volumes 1.3e-11)
+PARTITION_TOLERANCE = {
+    "mean_displacement": 1e-2,
+    "max_displacement": 1e-2,
+    "a_min": 1e-3,
+    "a_max": 1e-6,
+    "gas_in_domain": 1e-8,
+    "gas_injected": 1e-12,
+}
+
+
+@pytest.mark.mpi
+def test_quick_run_is_the_same_serial_and_on_2_ranks(comm, mpi_tmp_path):
+    from mpi4py import MPI
+
+    from coupling.cli import demo_main
+
+    if comm.size < 2:
+        pytest.skip("needs 2 ranks")
+
+    def quick(out, **kwargs):
+        argv = ["--quick", "--out", str(mpi_tmp_path / out)]
+        return demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv, **kwargs)
+
+    parallel = quick("parallel")
+    serial = quick(f"serial{comm.rank}", comm=MPI.COMM_SELF)
+    assert parallel["ranks"] == comm.size and serial["ranks"] == 1
+    assert parallel["grains_final"] == serial["grains_final"]
+    assert parallel["steps"] == serial["steps"]
+    for key, tolerance in PARTITION_TOLERANCE.items():
+        assert parallel[key] == pytest.approx(serial[key], rel=tolerance), key

@@ -66,6 +66,8 @@ log = logging.getLogger("sparge")
 BUILD_STEPS = ("mesh", "fluid", "grains", "locator", "porosity")
 #: the name of the checkpoint in a run folder (``output.checkpoint_every``)
 CHECKPOINT_NAME = "checkpoint.h5"
+#: the coordinate axis each side of a generated box is normal to
+_SIDE_AXES = {"left": 0, "right": 0, "bottom": 1, "top": 1, "back": 2, "front": 2}
 #: cap on the grain sub-steps per fluid step chosen from the grain and fluid speeds
 MAX_GRAIN_SUBSTEPS = 64
 
@@ -269,31 +271,19 @@ class CoupledSimulation:
         are axis planes; an inlet is part of the bottom), the boundary facets for a file."""
         from grains.walls import Walls
 
-        fluid = self.scene.fluid
-
-        def is_open(name):
-            bc = None if fluid is None else fluid.boundaries.get(name)
-            return bc is not None and bc.kind == "outlet"
-
-        spec = self.scene.mesh
-        if spec.file is None:
-            from meshes import SIDE_NAMES
-
-            lo, hi = np.array(spec.lower), np.array(spec.upper)
+        if self.scene.mesh.file is None:
             points, normals = [], []
-            axes = {"left": 0, "right": 0, "bottom": 1, "top": 1, "back": 2, "front": 2}
-            for name in SIDE_NAMES[self.dim]:
-                if is_open(name):
+            for _, axis, upper, plane, is_outlet in self._box_sides():
+                if is_outlet:
                     continue
-                axis, upper = axes[name], name in ("right", "top", "front")
                 normal = np.zeros(self.dim)
                 normal[axis] = -1.0 if upper else 1.0
-                points.append(hi if upper else lo)
+                points.append(plane)
                 normals.append(normal)
             if not points:
                 return Walls.empty(self.dim)
             return Walls.from_planes(np.array(points), np.array(normals))
-        names = [name for name in self.domain.boundaries if not is_open(name)]
+        names = [name for name in self.domain.boundaries if not self._is_outlet(name)]
         facets = self.domain.boundary_segments(names)
         return Walls(self.dim, facets, np.zeros((0, 2, self.dim)), 0.0, 0, 0)
 
@@ -642,23 +632,29 @@ class CoupledSimulation:
     def _beyond_open_side(self, x: np.ndarray) -> np.ndarray:
         """Whether each point lies beyond a side of a generated box that is not a wall (an
         outlet); points of a file mesh count as beyond one (no walls to tell)."""
-        spec = self.scene.mesh
-        if spec.file is not None:
+        if self.scene.mesh.file is not None:
             return np.ones(x.shape[0], dtype=bool)
+        beyond = np.zeros(x.shape[0], dtype=bool)
+        for _, axis, upper, plane, is_outlet in self._box_sides():
+            if is_outlet:
+                beyond |= x[:, axis] > plane[axis] if upper else x[:, axis] < plane[axis]
+        return beyond
+
+    def _is_outlet(self, name: str) -> bool:
+        fluid = self.scene.fluid
+        bc = None if fluid is None else fluid.boundaries.get(name)
+        return bc is not None and bc.kind == "outlet"
+
+    def _box_sides(self):
+        """(name, axis, upper, a point of its plane, is an outlet) for each side of a
+        generated box."""
         from meshes import SIDE_NAMES
 
-        fluid = self.scene.fluid
+        spec = self.scene.mesh
         lo, hi = np.array(spec.lower), np.array(spec.upper)
-        axes = {"left": 0, "right": 0, "bottom": 1, "top": 1, "back": 2, "front": 2}
-        beyond = np.zeros(x.shape[0], dtype=bool)
         for name in SIDE_NAMES[self.dim]:
-            bc = None if fluid is None else fluid.boundaries.get(name)
-            if bc is None or bc.kind != "outlet":
-                continue
-            axis = axes[name]
             upper = name in ("right", "top", "front")
-            beyond |= x[:, axis] > hi[axis] if upper else x[:, axis] < lo[axis]
-        return beyond
+            yield name, _SIDE_AXES[name], upper, hi if upper else lo, self._is_outlet(name)
 
     def _keep_grains(self, keep: np.ndarray) -> None:
         from grains.solver import GrainSolver

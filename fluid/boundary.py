@@ -95,7 +95,7 @@ class _VelocityComponents:
     def copy(self, values, targets) -> None:
         """Refresh the component Functions ``targets`` from ``values`` (on V)."""
         array = values.x.array.reshape(-1, self.gdim)
-        for (_, _, nodes), (axis, g) in zip(self.spaces, enumerate(targets), strict=True):
+        for axis, ((_, _, nodes), g) in enumerate(zip(self.spaces, targets, strict=True)):
             g.x.array[:] = array[nodes, axis]
 
 
@@ -164,10 +164,6 @@ def build_boundaries(domain, config: FluidConfig, W, V, time) -> BoundarySetup:
                 raise ValueError(
                     f"boundaries.{name}.velocity: needs {gdim} components (got {len(evaluators)})"
                 )
-            t0 = float(time.value)
-            g.interpolate(
-                lambda x, evaluators=evaluators, t0=t0: np.stack([e(x, t0) for e in evaluators])
-            )
 
         pairs = [components.condition(fdim, facets, axis, g) for axis in range(gdim)]
         velocity_bcs += [bc_axis for bc_axis, _ in pairs]
@@ -178,6 +174,7 @@ def build_boundaries(domain, config: FluidConfig, W, V, time) -> BoundarySetup:
                 g.interpolate(lambda x: np.stack([e(x, t) for e in evaluators]))
                 components.copy(g, targets)
 
+            update(float(time.value))
             setup.updates.append(update)
 
     setup.bcs = velocity_bcs + [s[0] for s in slip] + [b for s in no_slip for b in s[0]]

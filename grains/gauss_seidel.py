@@ -65,35 +65,46 @@ def _apply_2d(B, i, j, nx, ny, dpn, dpt):
 
 @numba.njit(cache=True)
 def _solve_2d(B, C, k, i, j):
-    """One local solve of contact k; returns the relative velocity change [m/s]."""
+    """One local solve of contact k; returns the relative velocity change [m/s], measured as
+    |dp| (w_i + w_j) (= |dp| / m, no division). Each row is read once and written once, and
+    the projections are selects, not branches."""
     nx = C[k, 0]
     ny = C[k, 1]
-    dvx = B[j, 0] - B[i, 0]
-    dvy = B[j, 1] - B[i, 1]
+    vix = B[i, 0]
+    viy = B[i, 1]
+    si = B[i, 2]
+    wi = B[i, 3]
+    ki = B[i, 4]
+    vjx = B[j, 0]
+    vjy = B[j, 1]
+    sj = B[j, 2]
+    wj = B[j, 3]
+    kj = B[j, 4]
+    dvx = vjx - vix
+    dvy = vjy - viy
     un = dvx * nx + dvy * ny
-    ut = dvy * nx - dvx * ny - (B[i, 2] + B[j, 2])
-    mn = C[k, 3]
-    mt = C[k, 4]
+    ut = dvy * nx - dvx * ny - (si + sj)
     pn0 = C[k, 6]
     pt0 = C[k, 7]
-    pn = pn0 - mn * (un + C[k, 2])
-    if pn < 0.0:
-        pn = 0.0
+    pn = pn0 - C[k, 3] * (un + C[k, 2])
+    pn = 0.0 if pn < 0.0 else pn
     lim = C[k, 5] * pn
-    pt = pt0 - mt * ut
-    if pt > lim:
-        pt = lim
-    elif pt < -lim:
-        pt = -lim
+    pt = pt0 - C[k, 4] * ut
+    pt = lim if pt > lim else (-lim if pt < -lim else pt)
     dpn = pn - pn0
     dpt = pt - pt0
-    if dpn == 0.0 and dpt == 0.0:
-        return 0.0
     C[k, 6] = pn
     C[k, 7] = pt
-    _apply_2d(B, i, j, nx, ny, dpn, dpt)
-    # an update implies m_n, m_t > 0 (both are 0 only between two fixed bodies)
-    return max(abs(dpn) / mn, abs(dpt) / mt)
+    px = dpn * nx - dpt * ny
+    py = dpn * ny + dpt * nx
+    B[j, 0] = vjx + wj * px
+    B[j, 1] = vjy + wj * py
+    B[j, 2] = sj - kj * dpt
+    B[i, 0] = vix - wi * px
+    B[i, 1] = viy - wi * py
+    B[i, 2] = si - ki * dpt
+    wn = wi + wj
+    return max(abs(dpn) * wn, abs(dpt) * (wn + ki + kj))
 
 
 @numba.njit(cache=True)
@@ -125,33 +136,45 @@ def _apply_3d(B, i, j, n0, n1, n2, dpn, t0, t1, t2):
 
 @numba.njit(cache=True)
 def _solve_3d(B, C, k, i, j):
-    """One local solve of contact k; returns the relative velocity change [m/s]."""
+    """One local solve of contact k; returns the relative velocity change [m/s] (as in 2D,
+    |dp| times the compliance, no division)."""
     n0 = C[k, 0]
     n1 = C[k, 1]
     n2 = C[k, 2]
+    vi0 = B[i, 0]
+    vi1 = B[i, 1]
+    vi2 = B[i, 2]
+    si0 = B[i, 3]
+    si1 = B[i, 4]
+    si2 = B[i, 5]
+    wi = B[i, 6]
+    ki = B[i, 7]
+    vj0 = B[j, 0]
+    vj1 = B[j, 1]
+    vj2 = B[j, 2]
+    sj0 = B[j, 3]
+    sj1 = B[j, 4]
+    sj2 = B[j, 5]
+    wj = B[j, 6]
+    kj = B[j, 7]
     # relative velocity u = v_j - v_i - (s_i + s_j) x n
-    sx = B[i, 3] + B[j, 3]
-    sy = B[i, 4] + B[j, 4]
-    sz = B[i, 5] + B[j, 5]
-    u0 = B[j, 0] - B[i, 0] - (sy * n2 - sz * n1)
-    u1 = B[j, 1] - B[i, 1] - (sz * n0 - sx * n2)
-    u2 = B[j, 2] - B[i, 2] - (sx * n1 - sy * n0)
+    sx = si0 + sj0
+    sy = si1 + sj1
+    sz = si2 + sj2
+    u0 = vj0 - vi0 - (sy * n2 - sz * n1)
+    u1 = vj1 - vi1 - (sz * n0 - sx * n2)
+    u2 = vj2 - vi2 - (sx * n1 - sy * n0)
     un = u0 * n0 + u1 * n1 + u2 * n2
-    ut0 = u0 - un * n0
-    ut1 = u1 - un * n1
-    ut2 = u2 - un * n2
-    mn = C[k, 4]
     mt = C[k, 5]
     pn0 = C[k, 7]
-    pn = pn0 - mn * (un + C[k, 3])
-    if pn < 0.0:
-        pn = 0.0
+    pn = pn0 - C[k, 4] * (un + C[k, 3])
+    pn = 0.0 if pn < 0.0 else pn
     q0 = C[k, 8]
     q1 = C[k, 9]
     q2 = C[k, 10]
-    p0 = q0 - mt * ut0
-    p1 = q1 - mt * ut1
-    p2 = q2 - mt * ut2
+    p0 = q0 - mt * (u0 - un * n0)
+    p1 = q1 - mt * (u1 - un * n1)
+    p2 = q2 - mt * (u2 - un * n2)
     lim = C[k, 6] * pn
     norm2 = p0 * p0 + p1 * p1 + p2 * p2
     if norm2 > lim * lim:
@@ -160,23 +183,39 @@ def _solve_3d(B, C, k, i, j):
         p1 *= scale
         p2 *= scale
     dpn = pn - pn0
-    d0 = p0 - q0
-    d1 = p1 - q1
-    d2 = p2 - q2
-    if dpn == 0.0 and d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
-        return 0.0
+    t0 = p0 - q0
+    t1 = p1 - q1
+    t2 = p2 - q2
     C[k, 7] = pn
     C[k, 8] = p0
     C[k, 9] = p1
     C[k, 10] = p2
-    _apply_3d(B, i, j, n0, n1, n2, dpn, d0, d1, d2)
-    return max(abs(dpn) / mn, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / mt)
+    px = dpn * n0 + t0
+    py = dpn * n1 + t1
+    pz = dpn * n2 + t2
+    cx = n1 * t2 - n2 * t1  # n x dpt
+    cy = n2 * t0 - n0 * t2
+    cz = n0 * t1 - n1 * t0
+    B[j, 0] = vj0 + wj * px
+    B[j, 1] = vj1 + wj * py
+    B[j, 2] = vj2 + wj * pz
+    B[j, 3] = sj0 - kj * cx
+    B[j, 4] = sj1 - kj * cy
+    B[j, 5] = sj2 - kj * cz
+    B[i, 0] = vi0 - wi * px
+    B[i, 1] = vi1 - wi * py
+    B[i, 2] = vi2 - wi * pz
+    B[i, 3] = si0 - ki * cx
+    B[i, 4] = si1 - ki * cy
+    B[i, 5] = si2 - ki * cz
+    wn = wi + wj
+    return max(abs(dpn) * wn, np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) * (wn + ki + kj))
 
 
 @numba.njit(cache=True)
 def warm_start(B, C, ci, cj):
     """Apply the impulses stored in ``C`` (those of the previous step) to the bodies."""
-    if B.shape[1] == 5:  # 2D rows
+    if C.shape[1] == 8:  # 2D rows
         for k in range(C.shape[0]):
             if C[k, 6] != 0.0 or C[k, 7] != 0.0:
                 _apply_2d(B, ci[k], cj[k], C[k, 0], C[k, 1], C[k, 6], C[k, 7])
@@ -186,6 +225,23 @@ def warm_start(B, C, ci, cj):
                 _apply_3d(
                     B, ci[k], cj[k], C[k, 0], C[k, 1], C[k, 2], C[k, 7], C[k, 8], C[k, 9], C[k, 10]
                 )
+
+
+@numba.njit(cache=True)
+def full_sweep(B, C, ci, cj, dim):
+    """Solve every contact once in memory order; the largest change [m/s]."""
+    res = 0.0
+    if dim == 2:
+        for k in range(C.shape[0]):
+            du = _solve_2d(B, C, k, ci[k], cj[k])
+            if du > res:
+                res = du
+    else:
+        for k in range(C.shape[0]):
+            du = _solve_3d(B, C, k, ci[k], cj[k])
+            if du > res:
+                res = du
+    return res
 
 
 @numba.njit(cache=True)
@@ -208,29 +264,63 @@ def _sweep(B, C, ci, cj, dim, contacts, count):
 
 
 @numba.njit(cache=True)
-def _normal_delassus(B, C, ci, cj, active, count, dim, d, dv, q):
-    """q = W d: the normal relative velocities that normal impulses ``d`` on the active
-    contacts give (normals pass through the centres, so no spin); ``dv`` is scratch."""
+def _gather_normals(B, C, ci, cj, active, count, dim):
+    """The active contacts' bodies, normals (count, 3; z = 0 in 2D) and inverse masses
+    (count, 2: body i, body j), contiguous in the order of ``active``."""
     col_w = 3 if dim == 2 else 6
-    for e in range(count):
-        k = active[e]
-        for c in range(dim):
-            dv[ci[k], c] = 0.0
-            dv[cj[k], c] = 0.0
+    ai = np.empty(count, np.int64)
+    aj = np.empty(count, np.int64)
+    nrm = np.zeros((count, 3))
+    w = np.empty((count, 2))
     for e in range(count):
         k = active[e]
         i = ci[k]
         j = cj[k]
+        ai[e] = i
+        aj[e] = j
         for c in range(dim):
-            p = d[e] * C[k, c]
-            dv[j, c] += B[j, col_w] * p
-            dv[i, c] -= B[i, col_w] * p
+            nrm[e, c] = C[k, c]
+        w[e, 0] = B[i, col_w]
+        w[e, 1] = B[j, col_w]
+    return ai, aj, nrm, w
+
+
+@numba.njit(cache=True)
+def _normal_delassus(ai, aj, nrm, w, d, dv, q):
+    """q = W d: the normal relative velocities that normal impulses ``d`` give (normals pass
+    through the centres, so no spin); ``dv`` (bodies, 3) is scratch."""
+    count = ai.shape[0]
     for e in range(count):
-        k = active[e]
-        u = 0.0
-        for c in range(dim):
-            u += (dv[cj[k], c] - dv[ci[k], c]) * C[k, c]
-        q[e] = u
+        i = ai[e]
+        j = aj[e]
+        dv[i, 0] = 0.0
+        dv[i, 1] = 0.0
+        dv[i, 2] = 0.0
+        dv[j, 0] = 0.0
+        dv[j, 1] = 0.0
+        dv[j, 2] = 0.0
+    for e in range(count):
+        i = ai[e]
+        j = aj[e]
+        p0 = d[e] * nrm[e, 0]
+        p1 = d[e] * nrm[e, 1]
+        p2 = d[e] * nrm[e, 2]
+        wi = w[e, 0]
+        wj = w[e, 1]
+        dv[j, 0] += wj * p0
+        dv[j, 1] += wj * p1
+        dv[j, 2] += wj * p2
+        dv[i, 0] -= wi * p0
+        dv[i, 1] -= wi * p1
+        dv[i, 2] -= wi * p2
+    for e in range(count):
+        i = ai[e]
+        j = aj[e]
+        q[e] = (
+            (dv[j, 0] - dv[i, 0]) * nrm[e, 0]
+            + (dv[j, 1] - dv[i, 1]) * nrm[e, 1]
+            + (dv[j, 2] - dv[i, 2]) * nrm[e, 2]
+        )
 
 
 @numba.njit(cache=True)
@@ -262,6 +352,8 @@ def _normal_correction(B, C, ci, cj, active, count, tol, dim, dv):
     col_mn = dim + 1
     col_mu = dim + 3
     col_pn = dim + 4
+    ai, aj, nrm, w = _gather_normals(B, C, ci, cj, active, count, dim)
+    m = np.empty(count)
     r = np.empty(count)
     x = np.zeros(count)
     z = np.empty(count)
@@ -271,11 +363,12 @@ def _normal_correction(B, C, ci, cj, active, count, tol, dim, dv):
     r0 = 0.0
     for e in range(count):
         k = active[e]
+        m[e] = C[k, col_mn]
         un = 0.0
         for c in range(dim):
             un += (B[cj[k], c] - B[ci[k], c]) * C[k, c]
         r[e] = -(un + C[k, col_b])
-        z[e] = C[k, col_mn] * r[e]
+        z[e] = m[e] * r[e]
         d[e] = z[e]
         rz += r[e] * z[e]
         r0 = max(r0, abs(r[e]))
@@ -284,7 +377,7 @@ def _normal_correction(B, C, ci, cj, active, count, tol, dim, dv):
     best = r0
     x_best = np.zeros(count)
     while it < max_cg and r0 >= tol:
-        _normal_delassus(B, C, ci, cj, active, count, dim, d, dv, q)
+        _normal_delassus(ai, aj, nrm, w, d, dv, q)
         dq = 0.0
         for e in range(count):
             dq += d[e] * q[e]
@@ -306,7 +399,7 @@ def _normal_correction(B, C, ci, cj, active, count, tol, dim, dv):
             break
         rz_new = 0.0
         for e in range(count):
-            z[e] = C[active[e], col_mn] * r[e]
+            z[e] = m[e] * r[e]
             rz_new += r[e] * z[e]
         beta = rz_new / rz
         rz = rz_new
@@ -349,16 +442,18 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim):
     nc = C.shape[0]
     col_mn = dim + 1
     col_pn = dim + 4
-    everything = np.arange(nc)
+    ncol = C.shape[1]
     active = np.empty(nc, np.int64)
-    dv = np.zeros((B.shape[0], dim))
+    dv = np.zeros((B.shape[0], 3))
+    B_saved = np.empty_like(B)
+    p_saved = np.empty((nc, ncol - col_pn))
     sweeps = 0
     solves = 0
     cg = 0
     res = 0.0
     use_cg = True
     while sweeps < max_iter:
-        res = _sweep(B, C, ci, cj, dim, everything, nc)
+        res = full_sweep(B, C, ci, cj, dim)
         sweeps += 1
         solves += nc
         if res < tol or sweeps >= max_iter:
@@ -375,12 +470,16 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim):
         # (a factor 2 undid useful corrections: a dense bed no longer settled within the cap)
         if use_cg:
             before = _normal_residual(B, C, ci, cj, active, count, dim)
-            B_saved = B.copy()
-            C_saved = C.copy()
+            B_saved[:] = B
+            for e in range(count):  # the correction only changes the active impulses
+                for c in range(col_pn, ncol):
+                    p_saved[e, c - col_pn] = C[active[e], c]
             cg += _normal_correction(B, C, ci, cj, active, count, tol, dim, dv)
             if not _normal_residual(B, C, ci, cj, active, count, dim) <= 100.0 * before + tol:
                 B[:] = B_saved
-                C[:] = C_saved
+                for e in range(count):
+                    for c in range(col_pn, ncol):
+                        C[active[e], c] = p_saved[e, c - col_pn]
                 use_cg = False
         for _ in range(ACTIVE_SWEEPS):
             if sweeps >= max_iter:

@@ -24,6 +24,7 @@ SECTION_TYPES = {
     "fluid": "fluid.config:FluidConfig",
     "grains": "grains.config:GrainsConfig",
     "coupling": "coupling.coupled:CouplingConfig",
+    "adapt": "meshes.adapt:AdaptSpec",
 }
 
 
@@ -112,6 +113,8 @@ class Scene:
         grains: the discrete phase (``grains.GrainsConfig``) or None.
         coupling: drag law and coupling options (``coupling.CouplingConfig``); only with
             both fluid and grains.
+        adapt: remeshing along the interface a = 0.5 (``meshes.AdaptSpec``: ``adapt.every``
+            steps, cell sizes, band); only with a generated mesh and a fluid.
         gravity: gravitational acceleration, m/s^2, one component per dimension.
         time: time stepping.
         output: what is written.
@@ -125,6 +128,7 @@ class Scene:
     fluid: Any = None
     grains: Any = None
     coupling: Any = None
+    adapt: Any = None
     time: TimeConfig = field(default_factory=TimeConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
@@ -138,7 +142,7 @@ class Scene:
                 f"gravity: must have {self.dim} components for dim = {self.dim} "
                 f"(got {self.gravity!r})"
             )
-        for name in ("mesh", "fluid", "grains", "coupling"):
+        for name in ("mesh", "fluid", "grains", "coupling", "adapt"):
             value = getattr(self, name)
             if value is not None and not dataclasses.is_dataclass(value):
                 raise ValueError(f"{name}: must be a section dataclass or None (got {value!r})")
@@ -206,6 +210,31 @@ def _check_between_sections(scene: "Scene") -> None:
                 f"grains.generation.radius_max: a grain must fit in the domain: diameter "
                 f"< {min(mesh.size)} m (got diameter {diameter} m)"
             )
+    if scene.adapt is not None:
+        _check_adapt(scene)
+
+
+def _check_adapt(scene: "Scene") -> None:
+    """Remeshing needs a generated mesh and a fluid (whose a it follows), sizes the mesh allows,
+    and cells of at least the allowed multiple of the largest generated grain diameter."""
+    adapt, mesh = scene.adapt, scene.mesh
+    if mesh is None or scene.fluid is None:
+        raise ValueError("adapt: needs a mesh and a fluid section (it follows the fluid's a)")
+    if getattr(mesh, "file", None):
+        raise ValueError(
+            f"adapt: a mesh read from a .msh file cannot be remeshed (got mesh.file = "
+            f"{mesh.file!r})"
+        )
+    if not scene.fluid.two_fluids:
+        raise ValueError("adapt: needs two fluid phases (it follows the concentration a)")
+    from meshes.adapt import check_against_grains
+
+    try:
+        adapt.sizes(mesh)
+        if scene.grains is not None:
+            check_against_grains(adapt, 2 * scene.grains.generation.radius_max)
+    except ValueError as error:
+        raise ValueError(f"adapt.{error}") from error
 
 
 def scene_to_dict(scene: Scene) -> dict[str, Any]:

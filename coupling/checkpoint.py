@@ -291,6 +291,22 @@ def read_checkpoint(
     return arrays, metadata
 
 
+def read_metadata(path: str | Path, comm: MPI.Comm = MPI.COMM_WORLD) -> dict[str, Any]:
+    """The metadata of the checkpoint at ``path`` alone (to decide how to rebuild before
+    reading the fields). Collective.
+
+    Raises:
+        FileNotFoundError: no such file.  ValueError: not a checkpoint.
+    """
+    path = Path(path)
+
+    def read():
+        with _open(path) as h5:
+            return json.loads(h5.attrs["metadata"])
+
+    return comm.bcast(_on_root(comm, read), root=ROOT)
+
+
 def _read_fields(h5, path: Path, parts: list[dict], shapes: dict[str, int]):
     """The stored nodal values of the fields named in ``shapes`` (after checking the mesh), and
     the input node ids of their rows."""

@@ -50,6 +50,7 @@ because the grains use G (the projection that the fluid's (1 - phi) grad p integ
 import dataclasses
 import logging
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -197,12 +198,22 @@ class CoupledSimulation:
         self.adapted_steps = 0  # steps that took more grain sub-steps than the scene's
         self.grain_substeps_last = self.scene.time.grain_substeps
         self.initialised = False
+        #: remeshing along a = 0.5 (scene.adapt, meshes.AdaptSpec) or None
+        self.adapt = getattr(scene, "adapt", None)
+        self.remeshes = 0
+        self._remeshed_at = -1  # steps_done of the last remesh
+        #: one record per remesh (``remesh``): cells, seconds, conservation
+        self.remesh_log: list[dict] = []
 
     # ------------------------------------------------------------------ lifecycle
     def initialise(self) -> "CoupledSimulation":
-        """Build every part the scene asks for, in order; returns self."""
+        """Build every part the scene asks for, in order (and remesh once if ``adapt.at_start``);
+        returns self."""
+        self._check_adapt()
         self._build(BUILD_STEPS)
         self.initialised = True
+        if self.adapt is not None and self.adapt.at_start:
+            self.remesh()
         return self
 
     def _build(self, names) -> None:
@@ -330,11 +341,35 @@ class CoupledSimulation:
     def _build_porosity(self):
         if not self.coupled:
             return
-        import dolfinx
-
-        from coupling.porosity import PorosityField, PorosityParameters, grain_volume
+        from coupling.porosity import grain_volume
 
         cfg, fluid, gdim = self.config, self.fluid, self.dim
+        self._build_exchange()
+        self.grain_volume = grain_volume(self.state.r, gdim)
+        self.debt = np.zeros((self.state.n, gdim))
+        self.ledger = MomentumLedger(gdim)
+        self.location = self.locator.locate(self.state.x)
+        self._refuse_outside(self.location)
+        if cfg.two_way:
+            report = self.porosity.update(self.location, self.grain_volume, fluid.phi)
+            if report.min_porosity < cfg.porosity_floor:
+                log.warning(
+                    "initial porosity %.3g is below the floor %.3g: clipped",
+                    report.min_porosity,
+                    cfg.porosity_floor,
+                )
+            for phi in (fluid.phi_n, fluid.phi_nm1):
+                phi.x.array[:] = fluid.phi.x.array
+        self._check_stability()
+
+    def _build_exchange(self):
+        """The coupling's objects on the fluid's mesh: drag parameters, porosity field, drag
+        and wall fields, pressure gradient, received-force forms (rebuilt by a remesh)."""
+        import dolfinx
+
+        from coupling.porosity import PorosityField, PorosityParameters
+
+        cfg, fluid = self.config, self.fluid
         phases = fluid.config.phases
         second = phases[1] if len(phases) == 2 else phases[0]
         self.drag_parameters = DragParameters(
@@ -359,22 +394,6 @@ class CoupledSimulation:
         self._q_of_v[V.dofmap.list.ravel()] = Q.dofmap.list.ravel()
         self._pressure = _PressureGradient(fluid, self.porosity.nodal_volume[self._q_of_v])
         self._received = _FluidReceived(fluid, self._K_grains, self._us_grains)
-        self.grain_volume = grain_volume(self.state.r, gdim)
-        self.debt = np.zeros((self.state.n, gdim))
-        self.ledger = MomentumLedger(gdim)
-        self.location = self.locator.locate(self.state.x)
-        self._refuse_outside(self.location)
-        if cfg.two_way:
-            report = self.porosity.update(self.location, self.grain_volume, fluid.phi)
-            if report.min_porosity < cfg.porosity_floor:
-                log.warning(
-                    "initial porosity %.3g is below the floor %.3g: clipped",
-                    report.min_porosity,
-                    cfg.porosity_floor,
-                )
-            for phi in (fluid.phi_n, fluid.phi_nm1):
-                phi.x.array[:] = fluid.phi.x.array
-        self._check_stability()
 
     def _refuse_outside(self, location):
         if location.outside.size:
@@ -406,6 +425,8 @@ class CoupledSimulation:
             self.initialise()
         dt = self.scene.time.dt if dt is None else float(dt)
         n_sub = self.scene.time.grain_substeps
+        if self._remesh_due():
+            self.remesh()
         if self.coupled:
             stats = self._coupled_step(dt, n_sub)
         else:
@@ -760,6 +781,8 @@ class CoupledSimulation:
             "steps_done": self.steps_done,
             "removed_total": self.removed_total,
             "removed_through_walls": self.removed_through_walls,
+            "remeshes": self.remeshes,
+            "remeshed_at": self._remeshed_at,
         }
         if self.fluid is not None:
             fields, metadata["fluid"] = self.fluid.checkpoint()
@@ -798,8 +821,8 @@ class CoupledSimulation:
         """
         from coupling.checkpoint import read_checkpoint
 
-        if not self.initialised:
-            self._build(("mesh", "fluid"))
+        self._check_adapt()
+        self._restore_mesh(path)
         fields = {}
         if self.fluid is not None:
             fields = self.fluid.checkpoint()[0]
@@ -840,6 +863,8 @@ class CoupledSimulation:
         self.steps_done = int(metadata["steps_done"])
         self.removed_total = int(metadata["removed_total"])
         self.removed_through_walls = int(metadata.get("removed_through_walls", 0))
+        self.remeshes = int(metadata.get("remeshes", 0))
+        self._remeshed_at = int(metadata.get("remeshed_at", -1))
         self.fluid_at_grains = None
         if metadata.get("dt") != self.scene.time.dt:
             log.warning(
@@ -869,6 +894,150 @@ class CoupledSimulation:
             self.locator.reset()
             self.location = self.locator.locate(state.x)
             self._refuse_outside(self.location)
+
+    # ------------------------------------------------------------------ remeshing
+    def _check_adapt(self) -> None:
+        """Refuse remeshing to cells below the allowed multiple of the largest grain diameter
+        before any work, on every rank (grains are replicated; the scene checks generated
+        grains when it is built, this the grains given to the simulation)."""
+        grains = self._initial_grains
+        if self.adapt is None or self.scene.grains is None or grains is None or grains.n == 0:
+            return
+        from meshes.adapt import check_against_grains
+
+        try:
+            check_against_grains(self.adapt, 2.0 * float(grains.r.max()))
+        except ValueError as error:
+            raise ValueError(f"adapt.{error}") from error
+
+    def _remesh_due(self) -> bool:
+        """Whether a remesh comes before the next step: every ``adapt.every`` steps."""
+        adapt, k = self.adapt, self.steps_done
+        if adapt is None or adapt.every == 0 or self.fluid is None:
+            return False
+        return k > 0 and k % adapt.every == 0 and self._remeshed_at != k
+
+    def _inlet_seeds(self) -> np.ndarray | None:
+        """Vertices and midpoints of the inlet facets (m, the same on every rank), refined as
+        if on the interface (``adapt.refine_inlets``)."""
+        boundaries = self.scene.fluid.boundaries
+        names = [n for n, bc in boundaries.items() if bc.kind == "inlet"]
+        names = [n for n in names if n in self.domain.boundaries]
+        if not names:
+            return None
+        segments = self.domain.boundary_segments(names)
+        return np.concatenate([segments.reshape(-1, self.dim), segments.mean(axis=1)])
+
+    def _global_cells(self) -> int:
+        mesh = self.domain.mesh
+        return self.comm.allreduce(mesh.topology.index_map(mesh.topology.dim).size_local)
+
+    def remesh(self) -> dict:
+        """Remesh along a = 0.5 (``scene.adapt``) and go on on the new mesh. Collective.
+
+        A new Domain from ``meshes.adapt.remesh`` (same geometry and named boundaries); a new
+        FluidSolver of the same config on it, whose state (every time level of v, p, a, the
+        porosity levels, dt_prev) ``coupling.transfer.transfer_fluid`` moves; with grains, a
+        new locator, porosity field and exchange objects, the porosity recomputed from the
+        grains, then a corrected so that integral(a phi) is kept. The grains, their walls
+        (half-planes of the generated box: a mesh read from a file is never remeshed), the
+        debt and the ledger are untouched. Timers ``remesh/mesh``, ``remesh/fluid_build``
+        (the rebuild: forms from FFCx's cache, assembly and PETSc objects),
+        ``remesh/transfer``. Returns the record appended to ``remesh_log``.
+        """
+        from coupling.transfer import transfer_fluid
+        from fluid import FluidSolver
+        from meshes.adapt import remesh
+
+        adapt, old = self.adapt, self.fluid
+        if old.a is None:
+            raise ValueError("adapt: needs two fluid phases (it follows the concentration a)")
+        seconds = {}
+        cells_before = self._global_cells()
+        gas_before = old.integral_phi() - old.integral_aphi()
+        start = time.perf_counter()
+        with self.timer("remesh/mesh"):
+            seeds = self._inlet_seeds() if adapt.refine_inlets else None
+            domain = remesh(self.domain, adapt, self.scene.mesh, old.a, seeds)
+        seconds["mesh"] = time.perf_counter() - start
+        start = time.perf_counter()
+        with self.timer("remesh/fluid_build"):
+            new = FluidSolver(domain, old.config)
+        seconds["fluid_build"] = time.perf_counter() - start
+        start = time.perf_counter()
+        with self.timer("remesh/transfer"):
+            update = grains_porosity = None
+            if self.coupled and self.config.two_way:
+                import dolfinx
+
+                # the porosity of the grains on the old mesh: the relaxation lag that goes
+                grains_porosity = dolfinx.fem.Function(old.phi.function_space)
+                self.porosity.update(self.location, self.grain_volume, grains_porosity)
+            self.domain, self.fluid = domain, new
+            if self.coupled:
+                clips = (self.porosity.clip_events, self.porosity.clipped_volume_total)
+                self._build_locator()
+                self._build_exchange()
+                self.porosity.clip_events, self.porosity.clipped_volume_total = clips
+                self.location = self.locator.locate(self.state.x)
+                self._refuse_outside(self.location)
+                if self.config.two_way:
+
+                    def update(phi):
+                        self.porosity.update(self.location, self.grain_volume, phi)
+
+            report = transfer_fluid(old, new, update_porosity=update, old_porosity=grains_porosity)
+        seconds["transfer"] = time.perf_counter() - start
+        gas_after = new.integral_phi() - new.integral_aphi()
+        level = report.conservation["U_a"]
+        record = {
+            "step": self.steps_done,
+            "t": self.t,
+            "cells_before": cells_before,
+            "cells_after": self._global_cells(),
+            **{f"{name}_s": value for name, value in seconds.items()},
+            "aphi_error_before_correction": level.error_before,
+            "aphi_error": report.worst_error,
+            "correction": level.correction,
+            "gas_volume_change": (gas_after - gas_before) / max(abs(gas_before), 1e-300),
+            "phi_integral_change": (report.phi_integral[1] - report.phi_integral[0])
+            / report.phi_integral[0],
+            "phi_jump": report.phi_jump,
+        }
+        self.remesh_log.append(record)
+        self.remeshes += 1
+        self._remeshed_at = self.steps_done
+        log.info(
+            "remesh %d at step %d (t = %.6g s): %d -> %d cells; mesh %.3f s, fluid rebuild "
+            "%.3f s, transfer %.3f s; integral(a phi) off by %.3g before the correction, "
+            "%.3g after; gas volume changed by %.3g (relative)",
+            self.remeshes, self.steps_done, self.t, cells_before, record["cells_after"],
+            seconds["mesh"], seconds["fluid_build"], seconds["transfer"],
+            record["aphi_error_before_correction"], record["aphi_error"],
+            record["gas_volume_change"],
+        )  # fmt: skip
+        return record
+
+    def _restore_mesh(self, path) -> None:
+        """Before a restore: the mesh of the checkpoint at ``path`` (the scene's, or after a
+        remesh the stored one, ``checkpoint.read_domain``) with a fluid on it; an initialised
+        simulation on another mesh rebuilds its fluid and the coupling's mesh objects."""
+        from coupling.checkpoint import read_domain, read_metadata
+
+        remeshed = False
+        if self.scene.mesh is not None:
+            remeshed = int(read_metadata(path, self.comm).get("remeshes", 0)) > 0
+        if self.initialised and not remeshed and self.remeshes == 0:
+            return  # the scene's mesh, already built on
+        if remeshed:
+            with self.timer("initialise/mesh"):
+                self.domain = read_domain(path, self.comm)
+        else:
+            self._build(("mesh",))
+        self._build(("fluid",))
+        if self.initialised and self.coupled:
+            self._build(("locator",))
+            self._build_exchange()
 
 
 _GRAIN_FIELDS = ("x", "v", "omega", "r", "m", "inertia", "material", "fixed", "angle")

@@ -16,7 +16,8 @@ the target to round-off.
 
 Grains never enter here: the new mesh's porosity can be recomputed from the grains (by the
 caller, for example with ``coupling.porosity.PorosityField`` on a new locator) before
-``conserve_product`` fixes a against it.
+``conserve_product`` fixes a against it. ``transfer_fluid`` does all of it for a whole
+FluidSolver state (every time level), as ``CoupledSimulation.remesh`` uses it.
 """
 
 import logging
@@ -36,6 +37,8 @@ log = logging.getLogger(__name__)
 
 #: largest |c| of the interface correction that keeps a -> a + c w(a) monotone on [0, 1]
 MAX_CORRECTION = 0.25
+#: integral(w phi) / |target| below which there is no interface to correct on (round-off)
+NO_ROOM = 1e-12
 
 
 def _padding(mesh) -> float:
@@ -127,8 +130,10 @@ def conserve_product(
 ) -> ConservationReport:
     """Correct the P1 concentration ``a`` in place so that integral(a phi) = ``target``.
 
-    Without an interface (no 0 < a < 1), nothing can be corrected: an error, or with
-    ``require_interface=False`` a logged warning and ``a`` left as it is.
+    Without an interface (no 0 < a < 1 beyond round-off: integral(w phi) below
+    ``NO_ROOM`` |target|), nothing can be corrected: an error, or with
+    ``require_interface=False`` a logged warning (unless it is off by round-off only) and ``a``
+    left as it is.
 
     Raises:
         RuntimeError: no interface to correct on, or |c| > 1/4 (the fields moved too much).
@@ -141,11 +146,13 @@ def conserve_product(
     room = integral(weight, phi)
     if before == target:
         return ConservationReport(target, before, before, 0.0)
-    if room <= 0.0 and not require_interface:
-        if a.function_space.mesh.comm.rank == 0:
+    no_room = room <= NO_ROOM * abs(target)  # a = 1 - 1e-16 is no interface
+    if no_room and not require_interface:
+        off = abs(before - target) > 1e-12 * abs(target)
+        if off and a.function_space.mesh.comm.rank == 0:
             log.warning("a: no interface, integral(a phi) left off by %.3g", before - target)
         return ConservationReport(target, before, before, 0.0)
-    if room <= 0.0:
+    if no_room:
         raise RuntimeError(
             f"a: no interface (0 < a < 1) to carry the volume correction {target - before!r} m^dim"
         )
@@ -214,3 +221,75 @@ def remesh_fields(
             report.error_before, report.error_after, report.correction,
         )  # fmt: skip
     return RemeshResult(domain=new_domain, functions=moved, conservation=report)
+
+
+#: the concentration of each time level of a FluidSolver checkpoint and the porosity it is
+#: multiplied by in the fluid's d(a phi)/dt
+_LEVELS = (("U_a", "phi"), ("U_n_a", "phi_n"), ("U_nm1_a", "phi_nm1"))
+
+
+@dataclass(frozen=True)
+class FluidTransferReport:
+    """What ``transfer_fluid`` did (global values).
+
+    Attributes:
+        conservation: integral(a phi) correction per time level (``U_a``, ``U_n_a``,
+            ``U_nm1_a``); empty with one fluid.
+        phi_integral: integral(phi) before and after, m^dim (changes only where the new
+            porosity is clipped at the floor).
+        phi_jump: max |phi - phi(grains)| on the old mesh, the lag of the relaxed porosity that a
+            recomputed porosity drops (0 without ``update_porosity``).
+    """
+
+    conservation: dict[str, ConservationReport]
+    phi_integral: tuple[float, float]
+    phi_jump: float
+
+    @property
+    def worst_error(self) -> float:
+        """Largest relative integral(a phi) error after the correction (0 with one fluid)."""
+        return max((r.error_after for r in self.conservation.values()), default=0.0)
+
+
+def transfer_fluid(
+    old,
+    new,
+    *,
+    update_porosity: Callable[[dolfinx.fem.Function], None] | None = None,
+    old_porosity: dolfinx.fem.Function | None = None,
+) -> FluidTransferReport:
+    """Move a FluidSolver's state onto a new FluidSolver of the same config on another mesh.
+
+    Every field of ``old.checkpoint()`` (the three time levels of v, p - p_h and a, the three
+    porosity levels, the drag inputs) is interpolated onto ``new``'s spaces (``transfer``);
+    the nodal ``load`` (a dual vector, which interpolation would not keep) is zeroed: the
+    coupling rebuilds it from its debt before every step. With ``update_porosity(phi_new)``
+    the current porosity is recomputed (from the grains) instead, ``phi_n`` is set to it (both
+    are the last accepted level) and ``phi_nm1`` keeps the interpolated difference
+    ``phi_nm1 - phi_n`` (the rate BDF2 sees). Then each level's a is corrected so that its
+    integral(a phi) is the old one (``conserve_product``), and ``new.restore`` takes it all
+    (time, step count, dt_prev). ``old_porosity``: the porosity the grains give on the old
+    mesh, to report the relaxation lag dropped. Collective.
+    """
+    fields, scalars = old.checkpoint()
+    spaces = {name: f.function_space for name, f in new.checkpoint()[0].items()}
+    targets = {a: integral(fields[a], fields[phi]) for a, phi in _LEVELS if a in fields}
+    phi_before = integral(fields["phi"])
+    moved = transfer(fields, spaces)
+    moved["load"].x.array[:] = 0.0
+    jump = 0.0
+    if update_porosity is not None:
+        lag_nm1 = moved["phi_nm1"].x.array - moved["phi_n"].x.array
+        update_porosity(moved["phi"])
+        moved["phi_n"].x.array[:] = moved["phi"].x.array
+        moved["phi_nm1"].x.array[:] = moved["phi"].x.array + lag_nm1
+        if old_porosity is not None:
+            local = np.abs(fields["phi"].x.array - old_porosity.x.array).max(initial=0.0)
+            jump = float(old.comm.allreduce(local, op=MPI.MAX))
+    reports = {
+        a: conserve_product(moved[a], moved[phi], targets[a], require_interface=False)
+        for a, phi in _LEVELS
+        if a in targets
+    }
+    new.restore(moved, scalars)
+    return FluidTransferReport(reports, (phi_before, integral(moved["phi"])), jump)

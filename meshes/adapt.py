@@ -73,6 +73,9 @@ class AdaptSpec:
             grain's P1 porosity share spread over a cell a few grains wide; cell-centred void
             fraction schemes in the unresolved CFD-DEM literature are usually run at 3 or more
             diameters, so raise it for such a deposition.
+        at_start: remesh once before the first step too (the initial interface, the inlets).
+        refine_inlets: the inlet boundaries count as interface (the other phase enters
+            there), so that they stay refined before the gas has made an a = 0.5 contour.
     """
 
     every: int = 0
@@ -81,6 +84,8 @@ class AdaptSpec:
     band_width: float = 2e-3
     growth: float | None = None
     min_cell_size_over_grain_diameter: float = 2.0
+    at_start: bool = False
+    refine_inlets: bool = True
 
     def __post_init__(self):
         if not (isinstance(self.every, int) and self.every >= 0):
@@ -259,7 +264,7 @@ def gather_interface_points(indicator, root: int = 0) -> np.ndarray | None:
     return None if gathered is None else np.concatenate(gathered)
 
 
-def remesh(domain: Domain, spec: AdaptSpec, mesh_spec: MeshSpec, indicator) -> Domain:
+def remesh(domain: Domain, spec: AdaptSpec, mesh_spec: MeshSpec, indicator, seeds=None) -> Domain:
     """A new mesh of ``mesh_spec``'s geometry refined along ``indicator = 0.5``. Collective.
 
     Args:
@@ -268,6 +273,8 @@ def remesh(domain: Domain, spec: AdaptSpec, mesh_spec: MeshSpec, indicator) -> D
         mesh_spec: the generated mesh's spec (geometry, named boundaries, inlet and band sizes);
             a .msh file cannot be remeshed.
         indicator: the concentration a, a scalar P1 Function on the current mesh.
+        seeds: more points (n, gdim or 3), m, refined as if on the interface (the inlets), the
+            same on every rank (rank 0's are used); None: none.
 
     Returns:
         The new Domain, with the same boundary names and tags as ``build_mesh(mesh_spec)``.
@@ -282,6 +289,11 @@ def remesh(domain: Domain, spec: AdaptSpec, mesh_spec: MeshSpec, indicator) -> D
     start = time.perf_counter()
     points = gather_interface_points(indicator)
     size = None
+    if comm.rank == 0 and seeds is not None:
+        seeds = np.asarray(seeds, dtype=np.float64)
+        padded = np.zeros((seeds.shape[0], 3))
+        padded[:, : seeds.shape[1]] = seeds
+        points = np.concatenate([points, padded])
     if comm.rank == 0:
         # round off the last bits (a partition changes a by an ulp or so) and sort, so that the
         # same field gives the same mesh whatever the number of ranks

@@ -1,0 +1,164 @@
+"""Remeshing inside the coupled loop (scene.adapt): the quick air-injection scene remeshed every
+few steps keeps integral(a phi) and the grain state, stays finite and bounded, writes a new
+fields file per mesh, and a checkpoint written after a remesh restores and goes on; cells below
+the allowed multiple of the grain diameter are refused before any work."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from coupling.cli import make_scene
+from coupling.config_io import SceneError
+from coupling.coupled import CHECKPOINT_NAME, CoupledSimulation
+from coupling.outputs import Run
+from coupling.scene import TimeConfig
+
+DEMO = Path(__file__).resolve().parents[1] / "demos" / "air_injection.py"
+#: remesh every 2 steps along a 1 mm band at 0.7 mm cells (the quick grains' largest diameter
+#: is 0.33 mm: the default multiple 2 allows 0.66 mm)
+ADAPT = ("adapt.every=2", "adapt.min_cell_size=7e-4", "adapt.band_width=1e-3")
+
+
+def _demo():
+    spec = importlib.util.spec_from_file_location("air_injection_remesh", DEMO)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+demo = _demo()
+
+
+def scene(*sets):
+    return make_scene(demo.Case, demo.build_scene, quick=True, sets=(*ADAPT, *sets))
+
+
+def _grain_arrays(sim) -> dict[str, np.ndarray]:
+    st = sim.state
+    out = {k: getattr(st, k).copy() for k in ("x", "v", "omega", "r", "m")}
+    out["fluid.aphi"] = np.array([sim.fluid.integral_aphi()])
+    out["fluid.gas"] = np.array([sim.fluid.integral_phi()]) - out["fluid.aphi"]
+    out |= {f"contacts.{k}": v.copy() for k, v in sim.grain_solver.checkpoint().items()}
+    out["debt"] = sim.debt.copy()
+    out["ledger"] = np.r_[sim.ledger.fluid, sim.ledger.grains, sim.ledger.lost]
+    return out
+
+
+@pytest.fixture(scope="module")
+def stepped():
+    """Six steps remeshed before steps 3 and 5 (the remesh called here, then the step does
+    not repeat it): grain arrays around each remesh, a's range after every step."""
+    sim = CoupledSimulation(scene("case.t_end=0.006"), MPI.COMM_WORLD).initialise()
+    around, a_range, finite = [], [], True
+    for _ in range(sim.scene.time.steps):
+        if sim._remesh_due():
+            before = _grain_arrays(sim)
+            sim.remesh()
+            around.append((before, _grain_arrays(sim)))
+        sim.step()
+        a_range.append(sim.fluid.concentration_range())
+        finite &= bool(np.isfinite(sim.fluid.U.x.array).all() and np.isfinite(sim.state.x).all())
+    finite = sim.comm.allreduce(finite, op=MPI.LAND)
+    return sim, around, np.array(a_range), finite
+
+
+@pytest.mark.mpi
+def test_remeshing_keeps_the_liquid_volume_and_refines(stepped):
+    sim, around, _, _ = stepped
+    log = sim.remesh_log
+    assert [r["step"] for r in log] == [2, 4] and sim.remeshes == 2
+    for before, after in around:  # the fluid's own integrals on the old and the new mesh
+        aphi = before["fluid.aphi"][0]
+        assert after["fluid.aphi"][0] == pytest.approx(aphi, rel=1e-12, abs=0)
+        assert after["fluid.gas"][0] == pytest.approx(before["fluid.gas"][0], rel=1e-9, abs=0)
+    for record in log:
+        if sim.comm.rank == 0:
+            print(
+                f"\nremesh at step {record['step']}: integral(a phi) off by "
+                f"{record['aphi_error_before_correction']:.2e} before the correction, "
+                f"{record['aphi_error']:.2e} after; gas volume {record['gas_volume_change']:.2e}"
+            )
+        assert record["aphi_error"] < 1e-12  # the correction is exact to round-off
+        assert record["aphi_error_before_correction"] > 1e-9  # ... and had work to do
+        assert abs(record["gas_volume_change"]) < 1e-9
+        assert abs(record["phi_integral_change"]) < 1e-12  # the grains' porosity is exact
+    # the inlet and the gas near it are refined below the scene's 2 mm cells
+    assert log[0]["cells_after"] > 1.3 * log[0]["cells_before"]
+
+
+@pytest.mark.mpi
+def test_remeshing_leaves_the_grain_state_alone(stepped):
+    _, around, _, _ = stepped
+    assert len(around) == 2
+    for before, after in around:
+        for name, values in before.items():
+            if not name.startswith("fluid."):
+                np.testing.assert_array_equal(after[name], values, err_msg=name)
+
+
+@pytest.mark.mpi
+def test_remeshed_run_stays_finite_and_bounded(stepped):
+    _, _, a_range, finite = stepped
+    assert finite
+    assert a_range[:, 0].min() >= -0.05 and a_range[:, 1].max() <= 1.05
+    assert a_range[:, 0].min() < 0.95  # gas came in
+
+
+def _global_scalars(sim) -> np.ndarray:
+    fluid = sim.fluid
+    return np.r_[
+        fluid.integral_aphi(), fluid.integral_phi(), fluid.concentration_range(), fluid.max_speed()
+    ]
+
+
+@pytest.mark.mpi
+def test_checkpoint_after_a_remesh_restores_and_goes_on(mpi_tmp_path):
+    comm = MPI.COMM_WORLD
+    steps = ("case.t_end=0.003", "output.checkpoint_every=3", "output.fields_every=1")
+    first = scene(*steps)
+    run = Run(first, mpi_tmp_path / "run", comm)
+    whole = CoupledSimulation(first, comm)
+    whole.run(run)  # remeshes before step 3, checkpoint after it
+    run.finish({})
+    assert whole.remeshes == 1
+    if comm.rank == 0:  # one fields file per mesh
+        assert (run.out / "fields.xdmf").is_file() and (run.out / "fields_1.xdmf").is_file()
+    # both go on for 2 steps: the second remeshes again before step 5
+    more = first.replace(time=TimeConfig(dt=first.time.dt, t_end=5 * first.time.dt))
+    restored = CoupledSimulation(more, comm).restore(run.out / CHECKPOINT_NAME)
+    assert (restored.steps_done, restored.remeshes) == (3, 1)
+    assert restored._global_cells() == whole._global_cells()
+    for sim in (whole, restored):
+        sim.step()
+        sim.step()
+    assert whole.remeshes == restored.remeshes == 2
+    assert restored.t == pytest.approx(whole.t, rel=1e-14)
+    # on 2 ranks the restored mesh may be partitioned otherwise: the fluid's round-off (MUMPS)
+    # then reaches the grains through their capped Gauss-Seidel and comes back into a
+    # (test_air_injection's PARTITION_TOLERANCE); measured after 2 steps: 9e-12 m in grain
+    # positions, 1.2e-8 relative in min a
+    tolerance, position = (1e-12, 1e-14) if comm.size == 1 else (1e-6, 1e-10)
+    np.testing.assert_allclose(_global_scalars(restored), _global_scalars(whole), rtol=tolerance)
+    np.testing.assert_allclose(restored.state.x, whole.state.x, rtol=0, atol=position)
+
+
+@pytest.mark.mpi
+def test_cells_below_the_grain_multiple_are_refused_before_any_work():
+    with pytest.raises(SceneError, match=r"^adapt\.min_cell_size: must be >= 2 x grain diameter"):
+        scene("adapt.min_cell_size=5e-4")
+    with pytest.raises(SceneError, match=r"^adapt\.max_cell_size: must be <= the mesh's"):
+        scene("adapt.max_cell_size=0.01")
+    # grains given to the simulation: refused by initialise before the mesh is built
+    from grains.state import GrainState
+
+    ok = scene()
+    big = GrainState.from_radii(np.array([[4e-3, 2e-3]]), np.array([4e-4]), 1050.0)
+    sim = CoupledSimulation(ok, MPI.COMM_WORLD, grains=big)
+    with pytest.raises(ValueError, match=r"^adapt\.min_cell_size: must be >= 2 x grain diameter"):
+        sim.initialise()
+    assert sim.domain is None and sim.fluid is None

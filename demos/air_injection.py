@@ -343,36 +343,40 @@ class Probe:
     """The gas balance and the invaded region, from the fluid's own forms (collective)."""
 
     def __init__(self, sim: CoupledSimulation, bed_top: float, gap: float, n_points: int = 400):
+        self.sim, self.gap, self.bed_top = sim, gap, bed_top
+        lo, hi = sim.scene.mesh.lower, sim.scene.mesh.upper
+        width = hi[0] - lo[0]
+        xs = lo[0] + (np.arange(n_points) + 0.5) * width / n_points
+        y_line = min(bed_top + 2 * sim.scene.mesh.cell_size, 0.5 * (bed_top + hi[1]))
+        self.line = np.column_stack([xs, np.full(n_points, y_line)])
+        self._attach(sim.fluid)
+        self.crossed = np.zeros(n_points, dtype=bool)
+        self.injected = self.escaped = 0.0
+        self.gas0 = self.gas_in_domain()
+        self.bed_area = self._sum(self._bed_area) * gap
+
+    def _attach(self, fluid) -> None:
+        """Forms and point locations on ``fluid``'s mesh (again after a remesh, ``adapt``)."""
         import dolfinx
         import ufl
 
         from coupling.locate import GrainLocator
 
-        self.sim, self.fluid, self.gap, self.bed_top = sim, sim.fluid, gap, bed_top
-        fluid = self.fluid
+        self.fluid = fluid
         mesh = fluid.mesh
         x = ufl.SpatialCoordinate(mesh)
         dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 2})
         a = fluid.a
         gas = ufl.conditional(ufl.lt(a, 0.5), 1.0, 0.0)
-        in_bed = ufl.conditional(ufl.lt(x[1], bed_top), 1.0, 0.0)
+        in_bed = ufl.conditional(ufl.lt(x[1], self.bed_top), 1.0, 0.0)
         self._invaded = dolfinx.fem.form(gas * in_bed * dx)
         self._bed_area = dolfinx.fem.form(in_bed * dx)
         Q = a.function_space
         n_own = Q.dofmap.index_map.size_local
         self._coords = Q.tabulate_dof_coordinates()[:n_own, :2]
         self._n_own = n_own
-        lo, hi = sim.scene.mesh.lower, sim.scene.mesh.upper
-        width = hi[0] - lo[0]
-        xs = lo[0] + (np.arange(n_points) + 0.5) * width / n_points
-        y_line = min(bed_top + 2 * sim.scene.mesh.cell_size, 0.5 * (bed_top + hi[1]))
-        self.line = np.column_stack([xs, np.full(n_points, y_line)])
         self._line_locator = GrainLocator(mesh)
         self._line_location = self._line_locator.locate(self.line)
-        self.crossed = np.zeros(n_points, dtype=bool)
-        self.injected = self.escaped = 0.0
-        self.gas0 = self.gas_in_domain()
-        self.bed_area = self._sum(self._bed_area) * gap
 
     def _sum(self, form) -> float:
         import dolfinx
@@ -385,6 +389,8 @@ class Probe:
         return (self.fluid.integral_phi() - self.fluid.integral_aphi()) * self.gap
 
     def after_step(self, dt: float) -> None:
+        if self.sim.fluid is not self.fluid:  # remeshed before this step
+            self._attach(self.sim.fluid)
         rates = self.fluid.boundary_rates()
         gas_out = {name: r["volume"] - r["phase"] for name, r in rates.items()}  # m^2/s
         self.injected += -gas_out.pop("inlet") * dt * self.gap

@@ -19,51 +19,18 @@ coupling against one-way, measured with the meshes below on the 2-core machine):
   that case uses 1 cm cells (0.8 %).
 """
 
-import numpy as np
 import pytest
 from mpi4py import MPI
 
-import meshes
 from coupling.closed_forms import ergun_pressure_gradient, reynolds, terminal_velocity
-from coupling.coupled import CoupledSimulation, CouplingConfig
-from coupling.scene import Scene, TimeConfig
-from fluid import BoundaryCondition, FluidConfig, Phase
-from grains.config import GrainsConfig, Material
-from grains.state import GrainState
-
-WATER = Phase("water", 1000.0, 1e-3)
-ETHANOL = Phase("ethanol", 789.0, 1.2e-3)
-AIR = Phase("air", 1.2, 1.8e-5)
-GLASS = 2500.0
+from coupling.reference_scenes import AIR, ETHANOL, GLASS, WATER, packed_bed, settle
 
 
-def settle(dim, phase, d, *, width, height, cell, dt, steps, two_way=True, law="di_felice"):
-    """Release one grain near the top of a closed box; returns (mean, relative spread) of the
-    velocity and of the slip over the last 30 % of the steps, m/s (settling is positive)."""
-    size = (width, height) + ((width,) if dim == 3 else ())
-    bcs = {name: BoundaryCondition("no_slip") for name in meshes.SIDE_NAMES[dim]}
-    scene = Scene(
-        name="settle",
-        dim=dim,
-        gravity=(0.0, -9.81) + ((0.0,) if dim == 3 else ()),
-        mesh=meshes.MeshSpec(dim=dim, size=size, cell_size=cell),
-        fluid=FluidConfig(phases=(phase,), boundaries=bcs),
-        grains=GrainsConfig(materials=(Material(density=GLASS),)),
-        coupling=CouplingConfig(drag_law=law, two_way=two_way),
-        time=TimeConfig(dt=dt, t_end=steps * dt),
-    )
-    x0 = [0.5 * width + 0.0123 * cell, 0.9 * height] + ([0.5 * width + 0.0077 * cell] * (dim - 2))
-    sim = CoupledSimulation(scene, MPI.COMM_WORLD, grains=GrainState.from_radii([x0], d / 2, GLASS))
-    sim.initialise()
-    v, slip = [], []
-    for _ in range(steps):
-        sim.step()
-        v.append(-sim.state.v[0, 1])
-        slip.append(sim.fluid_at_grains.u[0, 1] - sim.state.v[0, 1])
-    tail = slice(int(0.7 * steps), steps)
-    v, slip = np.array(v[tail]), np.array(slip[tail])
-    assert sim.state.x[0, 1] > 0.1 * height, "the grain reached the floor: box too short"
-    return (v.mean(), np.ptp(v) / v.mean()), (slip.mean(), np.ptp(slip) / slip.mean())
+def _settle(*args, **kwargs):
+    """(mean, spread) of the velocity and of the slip, with the grain kept off the floor."""
+    run = settle(*args, **kwargs)
+    assert run.height > 0.1 * kwargs["height"], "the grain reached the floor: box too short"
+    return (run.velocity, run.velocity_spread), (run.slip, run.slip_spread)
 
 
 # dim, phase, d (m), box width, height, cell (m), dt (s), steps
@@ -88,7 +55,7 @@ def test_one_grain_reaches_the_drag_law_terminal_velocity(name):
     v_t = terminal_velocity("di_felice", dim, d, GLASS, phase.density, phase.viscosity)
     re = reynolds(phase.density, d, v_t, phase.viscosity)
     box = dict(width=width, height=height, cell=cell, dt=dt, steps=steps)
-    (v, v_spread), (slip, slip_spread) = settle(dim, phase, d, **box)
+    (v, v_spread), (slip, slip_spread) = _settle(dim, phase, d, **box)
     if MPI.COMM_WORLD.rank == 0:
         print(
             f"\n{name}: Re {re:.3g}, v_t {v_t:.4g} m/s, two-way: v {v / v_t - 1:+.2e} "
@@ -102,7 +69,7 @@ def test_one_grain_reaches_the_drag_law_terminal_velocity(name):
         # spread of the 2D slip was 3.2 % in air, where that flow is 12 % of v_t)
         assert slip_spread < 0.05
         assert slip == pytest.approx(v_t, rel=0.02)
-        (one_way, spread), _ = settle(dim, phase, d, two_way=False, **box)
+        (one_way, spread), _ = _settle(dim, phase, d, two_way=False, **box)
         if MPI.COMM_WORLD.rank == 0:
             print(f"{name}: one-way: v {one_way / v_t - 1:+.2e}")
         assert spread < 0.01
@@ -113,55 +80,16 @@ def test_one_grain_reaches_the_drag_law_terminal_velocity(name):
 def test_3d_grain_terminal_velocity_after_the_fluid_has_responded():
     """3 s, several viscous times of a cell: the two-way perturbation at steady state."""
     v_t = terminal_velocity("di_felice", 3, 1e-4, GLASS, WATER.density, WATER.viscosity)
-    (v, _), _ = settle(3, WATER, 1e-4, width=0.01, height=0.04, cell=2.5e-3, dt=5e-3, steps=600)
+    (v, _), _ = _settle(3, WATER, 1e-4, width=0.01, height=0.04, cell=2.5e-3, dt=5e-3, steps=600)
     assert v == pytest.approx(v_t, rel=0.02)
-
-
-def packed_bed(law, *, U=1e-3, d=5e-4, spacing=6e-4, width=0.01, height=0.03, bed=(0.005, 0.02)):
-    """A fixed square lattice of disks crossed by a uniform upward flow U (m/s). Returns the
-    pressure gradient in the middle half of the bed less the hydrostatic one (Pa/m, the slope of
-    a least-squares fit of the nodal p) and the lattice porosity."""
-    bcs = {
-        "left": BoundaryCondition("free_slip"),
-        "right": BoundaryCondition("free_slip"),
-        "bottom": BoundaryCondition("velocity", velocity=("0", repr(U))),
-        "top": BoundaryCondition("outlet"),
-    }
-    y0, y1 = bed
-    nx, ny = int(width / spacing), int((y1 - y0) / spacing)
-    X, Y = np.meshgrid(
-        (np.arange(nx) + 0.5) * width / nx, y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
-    )
-    x = np.c_[X.ravel(), Y.ravel()]
-    eps = 1 - x.shape[0] * np.pi * d**2 / 4 / (width * (y1 - y0))
-    state = GrainState.from_radii(x, d / 2, GLASS, fixed=np.ones(x.shape[0], bool))
-    scene = Scene(
-        name="bed",
-        dim=2,
-        mesh=meshes.MeshSpec(dim=2, size=(width, height), cell_size=2e-3),
-        fluid=FluidConfig(phases=(WATER,), boundaries=bcs),
-        grains=GrainsConfig(materials=(Material(density=GLASS),)),
-        coupling=CouplingConfig(drag_law=law),
-        time=TimeConfig(dt=1e-2, t_end=1.0),
-    )
-    sim = CoupledSimulation(scene, MPI.COMM_WORLD, grains=state).initialise()
-    for _ in range(30):
-        sim.step()
-    Q = sim.fluid.p.function_space
-    n = Q.dofmap.index_map.size_local
-    y, p = Q.tabulate_dof_coordinates()[:n, 1], sim.fluid.p.x.array[:n]
-    m = (y > y0 + 0.25 * (y1 - y0)) & (y < y0 + 0.75 * (y1 - y0))
-    sums = np.array([m.sum(), y[m].sum(), p[m].sum(), (y[m] ** 2).sum(), (y[m] * p[m]).sum()])
-    N, Sy, Sp, Syy, Syp = MPI.COMM_WORLD.allreduce(sums, MPI.SUM)
-    slope = (N * Syp - Sy * Sp) / (N * Syy - Sy**2)
-    return -slope - WATER.density * 9.81, eps
 
 
 @pytest.mark.mpi
 def test_packed_bed_pressure_drop_follows_ergun():
-    grad, eps = packed_bed("ergun")
+    bed = packed_bed("ergun")
+    grad, eps = bed.gradient, bed.porosity
     ergun = ergun_pressure_gradient(1e-3, eps, 5e-4, WATER.density, WATER.viscosity)
-    di_felice, _ = packed_bed("di_felice")
+    di_felice = packed_bed("di_felice").gradient
     if MPI.COMM_WORLD.rank == 0:
         print(
             f"\npacked bed eps {eps:.3f}: Ergun {ergun:.1f} Pa/m; ergun law {grad:.1f} "

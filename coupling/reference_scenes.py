@@ -1,0 +1,161 @@
+"""Two coupled scenes with a closed-form answer, shared by the tests and the benchmarks.
+
+- ``settle``: one grain released near the top of a closed box of fluid; its velocity and its
+  slip u(x_p) - v_p once steady, against ``closed_forms.terminal_velocity`` of the drag law.
+- ``packed_bed``: a fixed square lattice of disks crossed by a uniform upward flow; the pressure
+  gradient in the middle of the bed, against ``closed_forms.ergun_pressure_gradient``.
+
+Both take the numerical knobs a user trades for speed (fluid time step, grain sub-steps,
+Gauss-Seidel tolerance, cell size) and return the wall time of the stepping (not of the set-up).
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from mpi4py import MPI
+
+import meshes
+from coupling.coupled import CoupledSimulation, CouplingConfig
+from coupling.scene import Scene, TimeConfig
+from fluid import BoundaryCondition, FluidConfig, Phase
+from grains.config import GaussSeidelConfig, GrainsConfig, Material
+from grains.state import GrainState
+
+WATER = Phase("water", 1000.0, 1e-3)
+ETHANOL = Phase("ethanol", 789.0, 1.2e-3)
+AIR = Phase("air", 1.2, 1.8e-5)
+#: grain density of both scenes, kg/m^3
+GLASS = 2500.0
+
+
+@dataclass(frozen=True)
+class Settling:
+    """Means over the last 30 % of the steps (settling positive), m/s, their relative spreads
+    (peak to peak over mean), the final height of the grain (m) and the stepping's wall time (s).
+    """
+
+    velocity: float
+    velocity_spread: float
+    slip: float
+    slip_spread: float
+    height: float
+    wall_s: float
+
+
+def settle(
+    dim,
+    phase,
+    d,
+    *,
+    width,
+    height,
+    cell,
+    dt,
+    steps,
+    two_way=True,
+    law="di_felice",
+    substeps=1,
+    gs_tolerance=None,
+    comm=MPI.COMM_WORLD,
+) -> Settling:
+    """Release one grain of diameter d (m) at 90 % of the height of a closed box (m) of
+    ``phase`` with cells of size ``cell`` (m), and step it ``steps`` times by dt (s)."""
+    size = (width, height) + ((width,) if dim == 3 else ())
+    bcs = {name: BoundaryCondition("no_slip") for name in meshes.SIDE_NAMES[dim]}
+    gauss_seidel = GaussSeidelConfig() if gs_tolerance is None else GaussSeidelConfig(gs_tolerance)
+    scene = Scene(
+        name="settle",
+        dim=dim,
+        gravity=(0.0, -9.81) + ((0.0,) if dim == 3 else ()),
+        mesh=meshes.MeshSpec(dim=dim, size=size, cell_size=cell),
+        fluid=FluidConfig(phases=(phase,), boundaries=bcs),
+        grains=GrainsConfig(materials=(Material(density=GLASS),), gauss_seidel=gauss_seidel),
+        coupling=CouplingConfig(drag_law=law, two_way=two_way),
+        time=TimeConfig(dt=dt, t_end=steps * dt, grain_substeps=substeps),
+    )
+    x0 = [0.5 * width + 0.0123 * cell, 0.9 * height] + ([0.5 * width + 0.0077 * cell] * (dim - 2))
+    state = GrainState.from_radii([x0], d / 2, GLASS)
+    sim = CoupledSimulation(scene, comm, grains=state).initialise()
+    v, slip = [], []
+    start = time.perf_counter()
+    for _ in range(steps):
+        sim.step()
+        v.append(-sim.state.v[0, 1])
+        slip.append(sim.fluid_at_grains.u[0, 1] - sim.state.v[0, 1])
+    wall = comm.allreduce(time.perf_counter() - start, MPI.MAX)
+    tail = slice(int(0.7 * steps), steps)
+    v, slip = np.array(v[tail]), np.array(slip[tail])
+    return Settling(
+        velocity=float(v.mean()),
+        velocity_spread=float(np.ptp(v) / v.mean()),
+        slip=float(slip.mean()),
+        slip_spread=float(np.ptp(slip) / slip.mean()),
+        height=float(sim.state.x[0, 1]),
+        wall_s=wall,
+    )
+
+
+@dataclass(frozen=True)
+class PackedBed:
+    """The pressure gradient in the middle half of the bed less the hydrostatic one (Pa/m),
+    the lattice porosity and the stepping's wall time (s)."""
+
+    gradient: float
+    porosity: float
+    wall_s: float
+
+
+def packed_bed(
+    law,
+    *,
+    U=1e-3,
+    d=5e-4,
+    spacing=6e-4,
+    width=0.01,
+    height=0.03,
+    bed=(0.005, 0.02),
+    cell=2e-3,
+    dt=1e-2,
+    steps=30,
+    comm=MPI.COMM_WORLD,
+) -> PackedBed:
+    """A fixed square lattice (spacing m) of water-immersed disks of diameter d (m) filling
+    ``bed`` (y range, m) of a free-slip channel, crossed by U (m/s) from the bottom, stepped
+    ``steps`` times by dt (s); the gradient is the slope of a least-squares fit of the nodal p."""
+    bcs = {
+        "left": BoundaryCondition("free_slip"),
+        "right": BoundaryCondition("free_slip"),
+        "bottom": BoundaryCondition("velocity", velocity=("0", repr(U))),
+        "top": BoundaryCondition("outlet"),
+    }
+    y0, y1 = bed
+    nx, ny = int(width / spacing), int((y1 - y0) / spacing)
+    X, Y = np.meshgrid(
+        (np.arange(nx) + 0.5) * width / nx, y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
+    )
+    x = np.c_[X.ravel(), Y.ravel()]
+    eps = 1 - x.shape[0] * np.pi * d**2 / 4 / (width * (y1 - y0))
+    state = GrainState.from_radii(x, d / 2, GLASS, fixed=np.ones(x.shape[0], bool))
+    scene = Scene(
+        name="bed",
+        dim=2,
+        mesh=meshes.MeshSpec(dim=2, size=(width, height), cell_size=cell),
+        fluid=FluidConfig(phases=(WATER,), boundaries=bcs),
+        grains=GrainsConfig(materials=(Material(density=GLASS),)),
+        coupling=CouplingConfig(drag_law=law),
+        time=TimeConfig(dt=dt, t_end=steps * dt),
+    )
+    sim = CoupledSimulation(scene, comm, grains=state).initialise()
+    start = time.perf_counter()
+    for _ in range(steps):
+        sim.step()
+    wall = comm.allreduce(time.perf_counter() - start, MPI.MAX)
+    Q = sim.fluid.p.function_space
+    n = Q.dofmap.index_map.size_local
+    y, p = Q.tabulate_dof_coordinates()[:n, 1], sim.fluid.p.x.array[:n]
+    m = (y > y0 + 0.25 * (y1 - y0)) & (y < y0 + 0.75 * (y1 - y0))
+    sums = np.array([m.sum(), y[m].sum(), p[m].sum(), (y[m] ** 2).sum(), (y[m] * p[m]).sum()])
+    N, Sy, Sp, Syy, Syp = comm.allreduce(sums, MPI.SUM)
+    slope = (N * Syp - Sy * Sp) / (N * Syy - Sy**2)
+    return PackedBed(gradient=-slope - WATER.density * 9.81, porosity=eps, wall_s=wall)

@@ -6,11 +6,17 @@ MUMPS and the GMRES + Schur fieldsplit option, on 1 and 2 ranks (each rank count
 ``mpiexec`` subprocess). Results: bench/results/fluid_step.json.
 
     python bench/fluid_step.py [--quick] [--ranks 1 2] [--steps 10] [--no-migflow]
+    python bench/fluid_step.py --only-cavity   # the cavity parts below, keeping the rows
 
 Side by side with MigFlow 1.4 (serial): a lid-driven unit cavity, one fluid, gmsh meshes of the
-same cell size (about 12k nodes), time per fluid step of each code and their ratio. MigFlow
-lives in its own Python 3.11 venv, bench/.migflow-venv (created with pip when missing, MKL 1
-thread); the comparison is skipped with a message when it cannot be set up.
+same cell size (about 12k nodes), time per fluid step of each code and their ratio, MigFlow and
+the sparge variants in turn over ``--rounds`` rounds (ratios within a round, medians over the
+rounds; ``uptime`` of each round). MigFlow lives in its own Python 3.11 venv,
+bench/.migflow-venv (created with pip when missing, MKL 1 thread); the comparison is skipped
+with a message when it cannot be set up. Also on the cavity: ``cavity_profile``, the split of a
+step into residual and Jacobian assembly, LU factorisation and solves, matrix-vector products,
+the cell-wise parameters, the Dirichlet data and the rest (SNES, FGMRES, Python); and
+``single_newton_accuracy``, the error of one Newton iteration per step against converged Newton.
 """
 
 import argparse
@@ -122,15 +128,12 @@ def _migflow_python():
     return python
 
 
-def cavity_worker(args, petsc_options=None, linear="mumps", reuse=False):
-    """sparge on the lid-driven cavity (the same scene as bench/migflow_cavity.py);
-    ``{"snes_type": "ksponly"}`` makes it one Newton iteration per step, as MigFlow does."""
+def _cavity_solver(args, linear="mumps", newton="converged", reuse=False, petsc_options=None):
+    """sparge on the lid-driven cavity (the same scene as bench/migflow_cavity.py)."""
     try:
         import dolfinx_solver  # noqa: F401
     except ImportError:
         pass
-    import numpy as np
-
     from fluid import BoundaryCondition, FluidConfig, FluidSolver, Phase, SolverConfig
     from meshes import MeshSpec, build_mesh
 
@@ -141,35 +144,202 @@ def cavity_worker(args, petsc_options=None, linear="mumps", reuse=False):
         gravity=(0.0, 0.0),
         boundaries={**walls, "top": BoundaryCondition("velocity", velocity=("0.01", "0"))},
         solver=SolverConfig(
-            linear=linear, reuse_factorisation=reuse, petsc_options=petsc_options or {}
+            linear=linear,
+            newton=newton,
+            reuse_factorisation=reuse,
+            petsc_options=petsc_options or {},
         ),
     )
-    solver = FluidSolver(domain, config)
+    return FluidSolver(domain, config)
+
+
+def cavity_worker(args, **variant):
+    """Mean wall time of a cavity step after one untimed step, s; ``newton="single"`` is one
+    Newton iteration per step, as MigFlow does."""
+    import numpy as np
+
+    solver = _cavity_solver(args, **variant)
     solver.step(args.dt)
     stats, walls_s = [], []
     for _ in range(args.steps):
         start = time.perf_counter()
         stats.append(solver.step(args.dt))
         walls_s.append(time.perf_counter() - start)
-    nodes = domain.mesh.topology.index_map(0).size_global
     return {
-        "nodes": nodes,
+        "nodes": solver.mesh.topology.index_map(0).size_global,
         "step_s": float(np.mean(walls_s)),
         "newton_its": float(np.mean([s.newton_its for s in stats])),
+        "linear_its": float(np.mean([s.linear_its for s in stats])),
     }
 
 
-def migflow_comparison(args, env):
-    python = _migflow_python()
-    if python is None:
-        return None
-    command = [
-        str(python),
-        str(HERE / "migflow_cavity.py"),
-        str(args.cavity_h),
-        str(args.steps),
-        str(args.dt),
-    ]
+def single_newton_accuracy(args, steps, dt):
+    """The cavity after ``steps`` steps of ``dt`` with one Newton iteration per step against
+    converged Newton (both with the lagged LU): max |v| difference over the lid speed, max |p|
+    difference over max |p|, and the time per step of each."""
+    import numpy as np
+
+    fields, cost = {}, {}
+    for newton in ("converged", "single"):
+        solver = _cavity_solver(args, linear="lagged_lu", newton=newton)
+        start = time.perf_counter()
+        for _ in range(steps):
+            solver.step(dt)
+        cost[newton] = (time.perf_counter() - start) / steps
+        fields[newton] = (solver.v.x.array.copy(), solver.p.x.array.copy())
+    (v_ref, p_ref), (v, p) = fields["converged"], fields["single"]
+    return {
+        "steps": steps,
+        "dt": dt,
+        "t_end": steps * dt,
+        "v_error_over_lid_speed": float(np.abs(v - v_ref).max() / 0.01),
+        "p_error_over_max_p": float(np.abs(p - p_ref).max() / np.abs(p_ref).max()),
+        "max_speed_over_lid_speed": float(np.abs(v_ref).max() / 0.01),
+        "step_s": cost,
+    }
+
+
+def _best(function, repeats):
+    """The shortest of ``repeats`` timed calls, s (after one untimed call): the cost of a part
+    with the least interference from other jobs on a shared machine."""
+    function()
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def cavity_profile(args, linear="lagged_lu", newton="converged", repeats=10):
+    """The split of one cavity step (the scene of ``cavity_worker``) into its parts.
+
+    Each part is timed alone (best of ``repeats``, s) and counted over ``args.steps`` steps
+    (calls per step); ``per_step_s`` is count x time, ``rest_s`` what the step's median wall
+    time leaves (FGMRES orthogonalisation, SNES and Python, contention)."""
+    import dolfinx
+    import dolfinx.fem.petsc
+    import numpy as np
+    from petsc4py import PETSc
+
+    fluid = _cavity_solver(args, linear=linear, newton=newton)
+    fluid.step(args.dt)
+    snes, counts = fluid.snes, {"residual": 0, "jacobian": 0, "lu_solve": 0}
+    b, (residual, _, _) = snes.getFunction()
+    matrix, _, (jacobian, _, _) = snes.getJacobian()
+
+    def counted(name, function):
+        def wrapper(*a):
+            counts[name] += 1
+            return function(*a)
+
+        return wrapper
+
+    snes.setFunction(counted("residual", residual), b)
+    snes.setJacobian(counted("jacobian", jacobian), matrix, None)
+    lu = fluid.factorisation
+    if lu is not None:
+        lu.apply = counted("lu_solve", lu.apply)
+    factorisations = lu.factorisations if lu is not None else 0
+    walls_s, stats = [], []
+    for _ in range(args.steps):
+        start = time.perf_counter()
+        stats.append(fluid.step(args.dt))
+        walls_s.append(time.perf_counter() - start)
+    n = args.steps
+    per_call = {name: count / n for name, count in counts.items()}
+    if lu is None:  # MUMPS each Newton iteration: one factorisation and one solve each
+        newton_its = float(np.mean([s.newton_its for s in stats]))
+        per_call["factorisation"] = per_call["lu_solve"] = newton_its
+    else:
+        per_call["factorisation"] = (lu.factorisations - factorisations) / n
+    per_call["matvec"] = float(np.mean([s.linear_its for s in stats])) if lu else 0.0
+    per_call["cellwise_update"] = per_call["bc_application"] = 1.0
+
+    x, y = fluid.snes.getSolution(), b.duplicate()
+    jacobian(snes, x, matrix, matrix)
+    residual(snes, x, b)
+    ksp = PETSc.KSP().create(fluid.comm)
+    ksp.setType("preonly")
+    ksp.getPC().setType("lu")
+    ksp.getPC().setFactorSolverType("mumps")
+    ksp.setOperators(matrix)
+    ksp.getPC().setFactorSetUpSolverType()
+    factor = ksp.getPC().getFactorMatrix()
+    factor.setMumpsIcntl(14, 200)
+    factor.setMumpsIcntl(24, 1)
+    ksp.setUp()
+
+    def refactorise():
+        matrix.assemble()  # a new state: the next set-up is a numeric factorisation
+        ksp.setOperators(matrix)
+        ksp.setUp()
+
+    def apply_bcs():
+        for update in fluid.boundary.updates:
+            update(fluid.t)
+        for bc in fluid.bcs:
+            bc.set(fluid.U.x.array)
+
+    unit = {
+        "residual": _best(lambda: residual(snes, x, b), repeats),
+        "jacobian": _best(lambda: jacobian(snes, x, matrix, matrix), repeats),
+        "factorisation": _best(refactorise, max(2, repeats // 3)),
+        "lu_solve": _best(lambda: ksp.solve(b, y), repeats),
+        "matvec": _best(lambda: matrix.mult(b, y), repeats),
+        "cellwise_update": _best(fluid._cellwise.update, repeats),
+        "bc_application": _best(apply_bcs, repeats),
+    }
+    packs = {
+        "pack_residual_coefficients": _best(
+            lambda: dolfinx.fem.pack_coefficients(fluid.problem.F), repeats
+        ),
+        "pack_jacobian_coefficients": _best(
+            lambda: dolfinx.fem.pack_coefficients(fluid.problem.J), repeats
+        ),
+    }
+    ksp.destroy()
+    step = float(np.median(walls_s))
+    per_step = {name: unit[name] * per_call[name] for name in unit}
+    return {
+        "linear": linear,
+        "newton": newton,
+        "nodes": fluid.mesh.topology.index_map(0).size_global,
+        "step_s": step,
+        "step_mean_s": float(np.mean(walls_s)),
+        "calls_per_step": per_call,
+        "unit_s": unit | packs,
+        "per_step_s": per_step,
+        "assembly_s": per_step["residual"] + per_step["jacobian"],
+        "solve_s": per_step["factorisation"] + per_step["lu_solve"] + per_step["matvec"],
+        "rest_s": step - sum(per_step.values()),
+    }
+
+
+#: the sparge variants of the cavity comparison: converged Newton with MUMPS each iteration,
+#: with FGMRES on a lagged LU, and that with the Jacobian of each step's first iteration kept
+#: (chord); one Newton iteration per step (what MigFlow does) with MUMPS and with the lagged LU;
+#: and the lagged LU by PETSc's own block LU with nested dissection (serial only; factorises
+#: in twice MUMPS's time, solves in about half)
+PETSC_LU = {"lu_pc_factor_mat_solver_type": "petsc", "lu_pc_factor_mat_ordering_type": "nd"}
+CAVITY_VARIANTS = {
+    "newton_mumps": {"linear": "mumps"},
+    "newton_lagged_lu": {"linear": "lagged_lu"},
+    "newton_lagged_lu_chord": {"linear": "lagged_lu", "reuse": True},
+    "single_mumps": {"linear": "mumps", "newton": "single"},
+    "single_lagged_lu": {"linear": "lagged_lu", "newton": "single"},
+    "newton_lagged_petsc_lu": {"linear": "lagged_lu", "petsc_options": PETSC_LU},
+    "single_lagged_petsc_lu": {
+        "linear": "lagged_lu",
+        "newton": "single",
+        "petsc_options": PETSC_LU,
+    },
+}
+
+
+def _migflow_step(python, args, env):
+    command = [str(python), str(HERE / "migflow_cavity.py"), str(args.cavity_h)]
+    command += [str(args.steps), str(args.dt)]
     run = subprocess.run(
         command, capture_output=True, text=True, env=dict(env, MKL_NUM_THREADS="1")
     )
@@ -177,27 +347,63 @@ def migflow_comparison(args, env):
     if run.returncode != 0 or not lines:
         print(f"MigFlow comparison skipped: its run failed ({run.stderr[-500:]})")
         return None
-    migflow = json.loads(lines[-1])
-    # converged Newton (MUMPS each iteration; GMRES with a lagged LU) and one Newton
-    # iteration per step, which is what MigFlow does
-    ours = {
-        "newton_mumps": cavity_worker(args),
-        "newton_lagged_lu": cavity_worker(args, linear="lagged_lu"),
-        # and the Jacobian of a step's first Newton iteration kept for its others (chord)
-        "newton_lagged_lu_chord": cavity_worker(args, linear="lagged_lu", reuse=True),
-        "one_newton_mumps": cavity_worker(args, {"snes_type": "ksponly"}),
+    return json.loads(lines[-1])
+
+
+def migflow_comparison(args, env):
+    """MigFlow and the sparge variants in turn, ``args.rounds`` times (so that a change of
+    load on a shared machine hits both); each ratio is taken within a round, and the
+    summary is the median over the rounds."""
+    import numpy as np
+
+    python = _migflow_python()
+    if python is None:
+        return None
+    rounds = []
+    for index in range(args.rounds):
+        migflow = _migflow_step(python, args, env)
+        if migflow is None:
+            return None
+        ours = {name: cavity_worker(args, **variant) for name, variant in CAVITY_VARIANTS.items()}
+        rounds.append({"uptime": _uptime(), "migflow": migflow, "sparge": ours})
+        print(json.dumps({"round": index} | rounds[-1]), flush=True)
+
+    def median(values):
+        return float(np.median(values))
+
+    ratios = {
+        name: median([r["sparge"][name]["step_s"] / r["migflow"]["step_s"] for r in rounds])
+        for name in CAVITY_VARIANTS
     }
     result = {
         "cell_size": args.cavity_h,
         "dt": args.dt,
-        "migflow": migflow,
-        "sparge": ours,
-        "ratio_sparge_over_migflow": {
-            name: row["step_s"] / migflow["step_s"] for name, row in ours.items()
+        "steps": args.steps,
+        "rounds": rounds,
+        "migflow": {
+            "nodes": rounds[0]["migflow"]["nodes"],
+            "step_s": median([r["migflow"]["step_s"] for r in rounds]),
         },
+        "sparge": {
+            name: {
+                "nodes": rounds[0]["sparge"][name]["nodes"],
+                "step_s": median([r["sparge"][name]["step_s"] for r in rounds]),
+                "newton_its": rounds[-1]["sparge"][name]["newton_its"],
+                "linear_its": rounds[-1]["sparge"][name]["linear_its"],
+            }
+            for name in CAVITY_VARIANTS
+        },
+        "ratio_sparge_over_migflow": ratios,
     }
-    print(json.dumps(result))
+    print(json.dumps({"ratio_sparge_over_migflow": ratios}))
     return result
+
+
+def _uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return ""
 
 
 def main():
@@ -212,17 +418,36 @@ def main():
     p.add_argument("--dt", type=float, default=1e-3)
     p.add_argument("--no-migflow", action="store_true", help="skip the MigFlow comparison")
     p.add_argument("--cavity-h", type=float, default=0.0098, help="cavity cell size (~12k nodes)")
+    p.add_argument("--rounds", type=int, default=None, help="MigFlow/sparge rounds (3)")
+    p.add_argument(
+        "--accuracy-steps", type=int, default=None, help="cavity steps of the single-Newton check"
+    )
+    p.add_argument(
+        "--only-cavity",
+        action="store_true",
+        help="rerun the cavity parts only (comparison, profile, accuracy); keep the JSON's rows",
+    )
     p.add_argument("--worker-out", default=None, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.sizes is None:
         args.sizes = ["10k"] if args.quick else list(SIZES)
     if args.steps is None:
         args.steps = 3 if args.quick else 10
+    if args.rounds is None:
+        args.rounds = 1 if args.quick else 3
+    if args.accuracy_steps is None:
+        args.accuracy_steps = 10 if args.quick else 100
     if args.worker_out:
         return worker(args)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    os.environ.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")  # the in-process cavity
+    target = HERE / "results" / "fluid_step.json"
     mpiexec = Path(sys.executable).parent / "mpiexec"
     results = []
+    previous = json.loads(target.read_text()) if target.exists() else {}
+    if args.only_cavity:
+        results = previous.get("rows", [])
+        args.ranks = []
     for ranks in args.ranks:
         with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as handle:
             out = handle.name
@@ -251,14 +476,28 @@ def main():
         results.extend(json.loads(Path(out).read_text()))
         os.unlink(out)
     comparison = None if args.no_migflow else migflow_comparison(args, env)
-    target = HERE / "results" / "fluid_step.json"
-    target.parent.mkdir(exist_ok=True)
-    target.write_text(
-        json.dumps(
-            {"quick": args.quick, "dt": args.dt, "rows": results, "migflow_comparison": comparison},
-            indent=2,
+    profile = {
+        f"{newton}_{linear}": cavity_profile(args, linear, newton)
+        for linear, newton in (
+            ("mumps", "converged"),
+            ("lagged_lu", "converged"),
+            ("lagged_lu", "single"),
         )
-    )
+    }
+    accuracy = [
+        single_newton_accuracy(args, args.accuracy_steps, dt) for dt in (args.dt, 10 * args.dt)
+    ]
+    target.parent.mkdir(exist_ok=True)
+    out = {"quick": args.quick, "dt": args.dt, "rows": results}
+    if args.only_cavity:
+        out["rows_note"] = "rows kept from an earlier run (--only-cavity)"
+    out |= {
+        "migflow_comparison": comparison,
+        "cavity_profile": profile,
+        "single_newton_accuracy": accuracy,
+        "uptime": _uptime(),
+    }
+    target.write_text(json.dumps(out, indent=2))
     print(f"wrote {target}")
 
 

@@ -195,18 +195,25 @@ class SolverConfig:
     """Newton (PETSc SNES, prefix ``fluid_``) and its linear solver.
 
     Attributes:
-        linear: ``"mumps"`` (direct LU, the robust default), ``"lagged_lu"`` (GMRES
+        linear: ``"mumps"`` (direct LU, the robust default), ``"lagged_lu"`` (FGMRES
             preconditioned by a MUMPS LU that is kept over Newton iterations and time steps and
-            refactorised when GMRES needs more than ``lagged_lu_max_its`` iterations per Newton
+            refactorised when FGMRES needs more than ``lagged_lu_max_its`` iterations per Newton
             iteration, or when a step fails) or ``"fieldsplit"`` (GMRES with a Schur
             fieldsplit: [v, a] by ILU, p by GAMG with a selfp Schur approximation).
         rtol, atol: SNES relative and absolute residual tolerances.
         max_it: Newton iterations at most.
         ksp_rtol: relative tolerance of the iterative linear solvers.
-        lagged_lu_max_its: with ``"lagged_lu"``, the mean GMRES iterations per Newton
+        lagged_lu_max_its: with ``"lagged_lu"``, the mean FGMRES iterations per Newton
             iteration above which the LU is refactorised at the next step.
         reuse_factorisation: keep the Jacobian of the first Newton iteration of a step
             (``snes_lag_jacobian -2`` style) for the later iterations.
+        newton: ``"converged"`` (Newton to ``rtol``/``atol``, the default) or ``"single"``:
+            one Newton iteration per step from the previous state (a linearised step, as
+            MigFlow takes), ``snes_type ksponly``; a step then costs one residual, one Jacobian
+            and one linear solve, and the nonlinear residual is left unconverged. Its error
+            against the converged steps is measured in fluid/README.md (cavity: 1e-5 of the
+            lid speed after 10 steps of 1e-3 s); a step still fails (and is retried) when its
+            linear solve fails or gives NaN.
         petsc_options: extra PETSc options (without the ``fluid_`` prefix), applied after the
             defaults; options on the mpirun line win over both.
     """
@@ -218,6 +225,7 @@ class SolverConfig:
     ksp_rtol: float = 1e-8
     lagged_lu_max_its: int = 8
     reuse_factorisation: bool = False
+    newton: Literal["converged", "single"] = "converged"
     petsc_options: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
@@ -225,6 +233,8 @@ class SolverConfig:
             raise ValueError(
                 f"linear: must be 'mumps', 'lagged_lu' or 'fieldsplit' (got {self.linear!r})"
             )
+        if self.newton not in ("converged", "single"):
+            raise ValueError(f"newton: must be 'converged' or 'single' (got {self.newton!r})")
         if not (isinstance(self.lagged_lu_max_its, int) and self.lagged_lu_max_its >= 1):
             raise ValueError(
                 f"lagged_lu_max_its: must be an integer >= 1 (got {self.lagged_lu_max_its!r})"
@@ -252,6 +262,7 @@ class SolverConfig:
                 self.ksp_rtol,
                 self.lagged_lu_max_its,
                 self.reuse_factorisation,
+                self.newton,
                 tuple(sorted(self.petsc_options.items())),
             )
         )

@@ -21,8 +21,10 @@ from fluid.config import FluidConfig
 from fluid.expression import compile_expression
 from fluid.forms import FormInputs, build_terms, residual, split
 from fluid.hydrostatic import HydrostaticPressure
+from fluid.jit import JIT_OPTIONS
 from fluid.mixture import MixtureLaw
 from fluid.options import apply_options, clear_options, default_options, fieldsplit_sets
+from fluid.packing import CoefficientPacker
 from fluid.stabilisation import advective_rate
 
 log = logging.getLogger(__name__)
@@ -49,27 +51,36 @@ class _Assembly:
     load_rows: np.ndarray
     load_src: np.ndarray
     timing: dict
+    pack_F: object  # fluid.packing.CoefficientPacker of F, and of J
+    pack_J: object
 
     def residual(self, snes, x, b):
+        # No lifting: each attempt starts from a state that satisfies the Dirichlet data
+        # (FluidSolver._attempt), and the Newton updates keep it (identity rows, zero columns:
+        # the update is zero there), so lifting would add J (g - x) = 0 at the price of a
+        # Jacobian-kernel pass over the boundary cells and a coefficient packing per residual.
+        # If a linear solve left x - g != 0 at a Dirichlet dof, the row x - g below corrects
+        # it at the next iteration; the converged state is the same.
         start = _time.perf_counter()
         dolfinx.la.petsc._ghost_update(x, PETSc.InsertMode.INSERT, PETSc.ScatterMode.FORWARD)
         dolfinx.fem.petsc.assign(x, self.U)
         with b.localForm() as b_local:
             b_local.set(0.0)
-        dolfinx.fem.petsc.assemble_vector(b, self.F)
+        dolfinx.fem.petsc.assemble_vector(b, self.F, coeffs=self.pack_F.pack())
         with b.localForm() as b_local:
             b_local.array[self.load_rows] -= self.load.x.array[self.load_src]
-        dolfinx.fem.petsc.apply_lifting(b, [self.J], bcs=[self.bcs], x0=[x], alpha=-1.0)
         dolfinx.la.petsc._ghost_update(b, PETSc.InsertMode.ADD, PETSc.ScatterMode.REVERSE)
         dolfinx.fem.petsc.set_bc(b, self.bcs, x0=x, alpha=-1.0)
         dolfinx.la.petsc._ghost_update(b, PETSc.InsertMode.INSERT, PETSc.ScatterMode.FORWARD)
         self.timing["assembly"] += _time.perf_counter() - start
 
     def jacobian(self, snes, x, J, P):
-        start = _time.perf_counter()
-        dolfinx.fem.petsc.assemble_jacobian(
-            snes, x, J, P, u=self.U, jacobian=self.J, preconditioner=None, bcs=self.bcs
-        )
+        start = _time.perf_counter()  # dolfinx.fem.petsc.assemble_jacobian, with our packing
+        dolfinx.la.petsc._ghost_update(x, PETSc.InsertMode.INSERT, PETSc.ScatterMode.FORWARD)
+        dolfinx.fem.petsc.assign(x, self.U)
+        J.zeroEntries()
+        dolfinx.fem.petsc.assemble_matrix(J, self.J, self.bcs, diag=1.0, coeffs=self.pack_J.pack())
+        J.assemble()
         self.timing["assembly"] += _time.perf_counter() - start
 
 
@@ -99,7 +110,7 @@ class LaggedFactorisation:
     kept over Newton iterations and time steps (a petsc4py ``python`` PC context).
 
     The copy is refreshed and refactorised at the next Newton iteration when requested: at the
-    start, after a step whose GMRES needed more than ``lagged_lu_max_its`` iterations per Newton
+    start, after a step whose FGMRES needed more than ``lagged_lu_max_its`` iterations per Newton
     iteration, and after a failed attempt. ``fresh`` tells whether the current attempt has
     refactorised; ``factorisations`` counts them. The inner solver's options have the prefix
     ``fluid_lu_``.
@@ -325,7 +336,7 @@ class FluidSolver:
     def _build_snes(self, F):
         cfg = self.config.solver
         self.problem = dolfinx.fem.petsc.NonlinearProblem(
-            F, self.U, bcs=self.bcs, petsc_options_prefix="fluid_"
+            F, self.U, bcs=self.bcs, petsc_options_prefix="fluid_", jit_options=JIT_OPTIONS
         )
         self.snes = self.problem.solver
         # block (node) storage: inserting an element matrix costs a quarter of AIJ's; the
@@ -352,6 +363,8 @@ class FluidSolver:
             load_rows=V0_map[owned],
             load_src=np.nonzero(owned)[0],
             timing=self._timing,
+            pack_F=CoefficientPacker(self.problem.F),
+            pack_J=CoefficientPacker(self.problem.J),
         )
         # the SNES holds the callbacks; they must not hold the solver (a reference cycle would
         # let the garbage collector destroy PETSc objects at different times on each rank)
@@ -605,6 +618,8 @@ class FluidSolver:
         for update in self.boundary.updates:
             update(t_new)
         self.U.x.array[:] = self.U_n.x.array
+        for bc in self.bcs:  # the residual has no lifting: start on the Dirichlet data
+            bc.set(self.U.x.array)
         if self.config.two_fluids:
             self._update_hydrostatic()
         if self._cellwise is not None:

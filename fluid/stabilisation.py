@@ -19,6 +19,9 @@ import dolfinx
 import numpy as np
 import ufl
 
+from fluid.jit import JIT_OPTIONS
+from fluid.packing import CoefficientPacker
+
 
 def advective_rate(mesh, u):
     """sum_a |u . grad N_a| over the P1 shape functions of the cell, 1/s."""
@@ -58,7 +61,8 @@ class CellwiseParameters:
         w = ufl.TestFunction(space)
         dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree})
         vector = ufl.as_vector([expressions[name] for name in names])
-        self._integrals = dolfinx.fem.form(ufl.inner(vector, w) * dx)
+        self._integrals = dolfinx.fem.form(ufl.inner(vector, w) * dx, jit_options=JIT_OPTIONS)
+        self._packer = CoefficientPacker(self._integrals)
         ones = ufl.as_vector([1.0] * len(names))
         volumes = dolfinx.fem.assemble_vector(dolfinx.fem.form(ufl.inner(ones, w) * dx)).array
         owned = space.dofmap.index_map.size_local * space.dofmap.index_map_bs
@@ -80,7 +84,7 @@ class CellwiseParameters:
         if getattr(self, "_held", False):
             self._held = False
             return
-        integrals = dolfinx.fem.assemble_vector(self._integrals).array
+        integrals = dolfinx.fem.assemble_vector(self._integrals, coeffs=self._packer.pack()).array
         n = self._owned
         self.values.x.array[:n] = integrals[:n] * self._inverse_volume
         self.values.x.scatter_forward()

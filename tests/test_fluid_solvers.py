@@ -104,3 +104,63 @@ def test_cfl_substeps_cover_the_step_at_the_target_courant_number(cfl_substeps):
         assert fluid.courant(dt / stats.substeps) <= 0.5 * 1.05
     else:
         assert stats.substeps == 1 and courant > 1
+
+
+@pytest.mark.mpi
+def test_single_newton_takes_one_linearised_step_close_to_the_converged_one():
+    single, stats, u_single = _run("lagged_lu", steps=8, two_fluids=False, newton="single")
+    _, ref_stats, u_ref = _run("mumps", steps=8, two_fluids=False)
+    comm = MPI.COMM_WORLD
+    error = comm.allreduce(float(np.abs(u_single - u_ref).max(initial=0.0)), MPI.MAX)
+    scale = comm.allreduce(float(np.abs(u_ref).max(initial=0.0)), MPI.MAX)
+    if comm.rank == 0:
+        print(f"\nsingle Newton iteration vs converged, 8 steps: {error / scale:.2e} (rel)")
+    assert all(s.newton_its == 1 and s.reason > 0 for s in stats)
+    assert all(s.newton_its >= 2 for s in ref_stats)
+    # a real linearisation error (not the converged solution), small at this Reynolds number
+    assert 1e-12 < error / scale < 1e-3
+
+
+def test_newton_mode_is_validated():
+    with pytest.raises(ValueError, match=r"^newton: must be 'converged' or 'single'"):
+        SolverConfig(newton="one")
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("two_fluids", [False, True])
+def test_gathered_coefficients_assemble_the_same_tensors_as_dolfinx_packing(two_fluids):
+    import dolfinx.fem.petsc
+
+    domain = build_mesh(MeshSpec(dim=2, size=(0.02, 0.02), cell_size=2e-3), MPI.COMM_WORLD)
+    phases = (WATER, AIR) if two_fluids else (WATER,)
+    config = FluidConfig(
+        phases=phases,
+        initial_concentration="where(y < 0.01, 1, 0)",
+        boundaries={
+            "left": BoundaryCondition("no_slip"),
+            "right": BoundaryCondition("no_slip"),
+            "bottom": BoundaryCondition("inlet", flow_rate=1e-5, phase=phases[-1].name),
+            "top": BoundaryCondition("outlet", phase=phases[-1].name),
+        },
+    )
+    fluid = FluidSolver(domain, config)
+    fluid.step(1e-3)
+    fluid.step(1e-3)  # all inputs nonzero: cell-wise parameters, previous states
+    callbacks = fluid.snes.getFunction()[1][0].__self__  # the solver's _Assembly
+    for packer, form in ((callbacks.pack_F, fluid.problem.F), (callbacks.pack_J, fluid.problem.J)):
+        assert packer.gathered
+        if form.rank == 1:
+            ours = dolfinx.fem.petsc.assemble_vector(form, coeffs=packer.pack())
+            theirs = dolfinx.fem.petsc.assemble_vector(form)
+        else:
+            ours = dolfinx.fem.petsc.assemble_matrix(form, coeffs=packer.pack())
+            theirs = dolfinx.fem.petsc.assemble_matrix(form)
+            ours.assemble()
+            theirs.assemble()
+        ours.axpy(-1.0, theirs)
+        assert ours.norm() == 0.0 and theirs.norm() > 0
+    cellwise = fluid._cellwise
+    assert cellwise._packer.gathered
+    ours = dolfinx.fem.assemble_vector(cellwise._integrals, coeffs=cellwise._packer.pack())
+    theirs = dolfinx.fem.assemble_vector(cellwise._integrals)
+    assert np.array_equal(ours.array, theirs.array) and np.abs(theirs.array).max() > 0

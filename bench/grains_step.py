@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from grains import ContactConfig, GaussSeidelConfig, GrainsConfig, GrainSolver, GrainState, Walls
-from grains.gauss_seidel import _sweep
+from grains.gauss_seidel import full_sweep
 from grains.neighbours import PAIR, cell_sort, facet_cells, find_candidates, make_grid
 
 HERE = Path(__file__).resolve().parent
@@ -98,18 +98,50 @@ def max_overlap(x, lo, hi):
     return float(max(0.0, -gap.min(initial=0.0), -(wall_gap - RADIUS).min(initial=0.0)))
 
 
-def sweep_rate(solver, sweeps=20):
+def sweep_rate(solver, sweeps=20, trials=5):
     """Contact updates per CPU second of plain full Gauss–Seidel sweeps in memory order over
-    the solver's last contact list, from zero impulses (so that every solve updates)."""
-    B, C = solver._B.copy(), solver._C.copy()
-    C[:, 6 if solver.dim == 2 else 7 :] = 0.0
-    nc = C.shape[0]
-    everything = np.arange(nc)
-    _sweep(B.copy(), C.copy(), solver._ci, solver._cj, solver.dim, everything, nc)  # load
-    c0 = time.thread_time()
-    for _ in range(sweeps):
-        _sweep(B, C, solver._ci, solver._cj, solver.dim, everything, nc)
-    return sweeps * nc / (time.thread_time() - c0)
+    the solver's last contact list, from zero impulses (so that every solve updates); the
+    best of ``trials`` runs of ``sweeps`` sweeps (other processes share the cores)."""
+    ci, cj, dim = solver._ci, solver._cj, solver.dim
+    C0 = solver._C.copy()
+    C0[:, 6 if dim == 2 else 7 :] = 0.0
+    nc = C0.shape[0]
+    full_sweep(solver._B.copy(), C0.copy(), ci, cj, dim)  # load
+    best = 0.0
+    for _ in range(trials):
+        B, C = solver._B.copy(), C0.copy()
+        c0 = time.thread_time()
+        for _ in range(sweeps):
+            full_sweep(B, C, ci, cj, dim)
+        best = max(best, sweeps * nc / (time.thread_time() - c0))
+    return best
+
+
+def step_profile(a):
+    """Where the contact time of the timed steps goes: per-step percentiles [s], and the
+    steps grouped by what they needed (one sweep; sweeps only; a CG normal correction), with
+    their count, share of the total contact time, mean sweeps and CG iterations."""
+    t = a[:, 1] + a[:, 6]
+    sweeps, cg = a[:, 2], a[:, 10]
+    groups = {
+        "one_sweep": sweeps == 1,
+        "sweeps_only": (sweeps > 1) & (cg == 0),
+        "with_cg": cg > 0,
+    }
+    out = {
+        "contact_time_percentiles_s": {
+            str(p): float(np.percentile(t, p)) for p in (10, 25, 50, 75, 90, 99, 100)
+        }
+    }
+    for name, mask in groups.items():
+        out[name] = {
+            "steps": int(mask.sum()),
+            "share_of_contact_time": float(t[mask].sum() / t.sum()),
+            "mean_contact_time_s": float(t[mask].mean()) if mask.any() else 0.0,
+            "mean_sweeps": float(sweeps[mask].mean()) if mask.any() else 0.0,
+            "mean_cg_iterations": float(cg[mask].mean()) if mask.any() else 0.0,
+        }
+    return out
 
 
 def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=20000):
@@ -171,6 +203,7 @@ def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=200
         "cap_hits": int(a[:, 5].sum()),
         "contact_updates_per_s": float(a[:, 3].sum() / a[:, 1].sum()),
         "sweep_contact_updates_per_cpu_s": sweep_rate(solver),
+        "step_profile": step_profile(a),
         "final_max_overlap_over_r": max_overlap(st.x, lo, hi) / RADIUS,
         "mean_rms_speed_m_per_s": float(a[:, 8].mean()),
         "mean_max_speed_m_per_s": float(a[:, 7].mean()),

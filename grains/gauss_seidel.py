@@ -137,33 +137,18 @@ def _apply_3d(B, i, j, n0, n1, n2, dpn, t0, t1, t2):
 @numba.njit(cache=True)
 def _solve_3d(B, C, k, i, j):
     """One local solve of contact k; returns the relative velocity change [m/s] (as in 2D,
-    |dp| times the compliance, no division)."""
+    |dp| times the compliance, no division). A contact that does not change (a candidate
+    that stays open: most of them in 3D) returns before any write."""
     n0 = C[k, 0]
     n1 = C[k, 1]
     n2 = C[k, 2]
-    vi0 = B[i, 0]
-    vi1 = B[i, 1]
-    vi2 = B[i, 2]
-    si0 = B[i, 3]
-    si1 = B[i, 4]
-    si2 = B[i, 5]
-    wi = B[i, 6]
-    ki = B[i, 7]
-    vj0 = B[j, 0]
-    vj1 = B[j, 1]
-    vj2 = B[j, 2]
-    sj0 = B[j, 3]
-    sj1 = B[j, 4]
-    sj2 = B[j, 5]
-    wj = B[j, 6]
-    kj = B[j, 7]
     # relative velocity u = v_j - v_i - (s_i + s_j) x n
-    sx = si0 + sj0
-    sy = si1 + sj1
-    sz = si2 + sj2
-    u0 = vj0 - vi0 - (sy * n2 - sz * n1)
-    u1 = vj1 - vi1 - (sz * n0 - sx * n2)
-    u2 = vj2 - vi2 - (sx * n1 - sy * n0)
+    sx = B[i, 3] + B[j, 3]
+    sy = B[i, 4] + B[j, 4]
+    sz = B[i, 5] + B[j, 5]
+    u0 = B[j, 0] - B[i, 0] - (sy * n2 - sz * n1)
+    u1 = B[j, 1] - B[i, 1] - (sz * n0 - sx * n2)
+    u2 = B[j, 2] - B[i, 2] - (sx * n1 - sy * n0)
     un = u0 * n0 + u1 * n1 + u2 * n2
     mt = C[k, 5]
     pn0 = C[k, 7]
@@ -186,30 +171,15 @@ def _solve_3d(B, C, k, i, j):
     t0 = p0 - q0
     t1 = p1 - q1
     t2 = p2 - q2
+    if dpn == 0.0 and t0 == 0.0 and t1 == 0.0 and t2 == 0.0:
+        return 0.0
     C[k, 7] = pn
     C[k, 8] = p0
     C[k, 9] = p1
     C[k, 10] = p2
-    px = dpn * n0 + t0
-    py = dpn * n1 + t1
-    pz = dpn * n2 + t2
-    cx = n1 * t2 - n2 * t1  # n x dpt
-    cy = n2 * t0 - n0 * t2
-    cz = n0 * t1 - n1 * t0
-    B[j, 0] = vj0 + wj * px
-    B[j, 1] = vj1 + wj * py
-    B[j, 2] = vj2 + wj * pz
-    B[j, 3] = sj0 - kj * cx
-    B[j, 4] = sj1 - kj * cy
-    B[j, 5] = sj2 - kj * cz
-    B[i, 0] = vi0 - wi * px
-    B[i, 1] = vi1 - wi * py
-    B[i, 2] = vi2 - wi * pz
-    B[i, 3] = si0 - ki * cx
-    B[i, 4] = si1 - ki * cy
-    B[i, 5] = si2 - ki * cz
-    wn = wi + wj
-    return max(abs(dpn) * wn, np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) * (wn + ki + kj))
+    _apply_3d(B, i, j, n0, n1, n2, dpn, t0, t1, t2)
+    wn = B[i, 6] + B[j, 6]
+    return max(abs(dpn) * wn, np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) * (wn + B[i, 7] + B[j, 7]))
 
 
 @numba.njit(cache=True)

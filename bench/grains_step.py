@@ -61,7 +61,11 @@ NOTES = (
     "sparge's: a full sweep in which no contact changed by tol/dt or more. "
     "The square lattice is mechanically unstable (stacked columns buckle): a round-off "
     "disturbance grows about 1.6x a step, so after ~40 steps the bed moves and the steps get "
-    "dearer (friction-dominated sweeps); the 200-step 2,400 case includes that phase."
+    "dearer (friction-dominated sweeps); the 200-step 2,400 case includes that phase. "
+    "MigFlow times its contact solve with clock() (process CPU time: libscontact2.so imports "
+    "clock), so contact_cpu_time_ratio compares it with sparge's thread CPU time of detection "
+    "and Gauss-Seidel; contact_time_ratio uses sparge's wall time, which a loaded machine "
+    "inflates (the MigFlow venv's time_per_step is wall time too)."
 )
 
 
@@ -179,6 +183,7 @@ def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=200
                 np.sqrt(np.mean(speed**2)),
                 cpu,
                 s.cg_iterations,
+                s.cpu_time_gauss_seidel + s.cpu_time_detection,
             )
         )
     a = np.array(rows, float)
@@ -195,6 +200,8 @@ def run_sparge(x, lo, hi, steps, tolerance=TOL_DISTANCE / DT, max_iterations=200
         "cpu_time_per_step_s": float(a[:, 9].mean()),
         "time_gauss_seidel_per_step_s": float(a[:, 1].mean()),
         "median_time_contacts_per_step_s": float(np.median(a[:, 1] + a[:, 6])),
+        "cpu_time_contacts_per_step_s": float(a[:, 11].mean()),
+        "median_cpu_time_contacts_per_step_s": float(np.median(a[:, 11])),
         "time_detection_per_step_s": float(a[:, 6].mean()),
         "sweeps_per_step": float(a[:, 2].mean()),
         "cg_iterations_per_step": float(a[:, 10].mean()),
@@ -346,6 +353,14 @@ def main(argv=None):
                     case["sparge"]["time_gauss_seidel_per_step_s"]
                     + case["sparge"]["time_detection_per_step_s"]
                 ) / mf
+                # MigFlow times its contact solve with clock() (CPU time)
+                case["contact_cpu_time_ratio_sparge_over_migflow"] = (
+                    case["sparge"]["cpu_time_contacts_per_step_s"] / mf
+                )
+                case["median_contact_cpu_time_ratio_sparge_over_migflow"] = (
+                    case["sparge"]["median_cpu_time_contacts_per_step_s"]
+                    / case["migflow"]["median_time_contacts_solve_per_step_s"]
+                )
                 case["step_cpu_time_ratio_sparge_over_migflow"] = (
                     case["sparge"]["cpu_time_per_step_s"] / case["migflow"]["cpu_time_per_step_s"]
                 )

@@ -34,7 +34,9 @@ class StepStats:
     """What one step did. ``residual`` [m/s]: the largest relative-velocity change of the last
     full sweep; ``iterations``: sweeps; ``solves``: local contact solves done;
     ``cg_iterations``: conjugate-gradient iterations of the normal corrections;
-    ``cap_hit`` is True when the iteration stopped at the cap without converging."""
+    ``cap_hit`` is True when the iteration stopped at the cap without converging. Times [s]
+    are wall-clock; ``cpu_time_detection`` and ``cpu_time_gauss_seidel`` are the same phases
+    in CPU time of the calling thread."""
 
     iterations: int
     residual: float
@@ -47,6 +49,8 @@ class StepStats:
     time_gauss_seidel: float
     time_step: float
     cg_iterations: int = 0
+    cpu_time_detection: float = 0.0
+    cpu_time_gauss_seidel: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -278,11 +282,11 @@ class GrainSolver:
             self._wm,
             self._wi,
         )
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.thread_time()
         redetected = self._needs_detection(dt)
         if redetected:
             self._detect()
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.thread_time()
         pack_bodies(
             self.order,
             st.x,
@@ -308,12 +312,12 @@ class GrainSolver:
             self._C,
             self._gap,
         )
-        t3 = time.perf_counter()
+        t3, c3 = time.perf_counter(), time.thread_time()
         sweep = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
         iterations, residual, solves, cg_iterations = sweep(
             self._B, self._C, self._ci, self._cj, self.tolerance, self.max_iterations
         )
-        t4 = time.perf_counter()
+        t4, c4 = time.perf_counter(), time.thread_time()
         unpack_bodies(self.order, st.r, self._B, st.v, omega)
         advance_positions(st.x, st.v, omega, st.angle if dim == 2 else self._empty1, st.fixed, dt)
         self.walls.advance(dt)
@@ -344,6 +348,8 @@ class GrainSolver:
             time_detection=t2 - t1,
             time_gauss_seidel=t4 - t3,
             time_step=t5 - t0,
+            cpu_time_detection=c2 - c1,
+            cpu_time_gauss_seidel=c4 - c3,
         )
 
     # ------------------------------------------------------------------ outputs

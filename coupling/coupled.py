@@ -939,7 +939,9 @@ class CoupledSimulation:
         FluidSolver of the same config on it, whose state (every time level of v, p, a, the
         porosity levels, dt_prev) ``coupling.transfer.transfer_fluid`` moves; with grains, a
         new locator, porosity field and exchange objects, the porosity recomputed from the
-        grains, then a corrected so that integral(a phi) is kept. The grains, their walls
+        grains and brought back to the old pore volume integral(phi)
+        (``transfer.conserve_porosity``), then a corrected so that integral(a phi) is kept:
+        liquid and gas volumes both go across. The grains, their walls
         (half-planes of the generated box: a mesh read from a file is never remeshed), the
         debt and the ledger are untouched. Timers ``remesh/mesh``, ``remesh/fluid_build``
         (the rebuild: forms from FFCx's cache, assembly and PETSc objects),
@@ -967,6 +969,8 @@ class CoupledSimulation:
         start = time.perf_counter()
         with self.timer("remesh/transfer"):
             update = grains_porosity = None
+            if self.coupled:
+                clips = (self.porosity.clip_events, self.porosity.clipped_volume_total)
             if self.coupled and self.config.two_way:
                 import dolfinx
 
@@ -975,7 +979,6 @@ class CoupledSimulation:
                 self.porosity.update(self.location, self.grain_volume, grains_porosity)
             self.domain, self.fluid = domain, new
             if self.coupled:
-                clips = (self.porosity.clip_events, self.porosity.clipped_volume_total)
                 self._build_locator()
                 self._build_exchange()
                 self.porosity.clip_events, self.porosity.clipped_volume_total = clips
@@ -986,7 +989,13 @@ class CoupledSimulation:
                     def update(phi):
                         self.porosity.update(self.location, self.grain_volume, phi)
 
-            report = transfer_fluid(old, new, update_porosity=update, old_porosity=grains_porosity)
+            report = transfer_fluid(
+                old,
+                new,
+                update_porosity=update,
+                old_porosity=grains_porosity,
+                porosity_floor=self.config.porosity_floor,
+            )
         seconds["transfer"] = time.perf_counter() - start
         gas_after = new.integral_phi() - new.integral_aphi()
         level = report.conservation["U_a"]
@@ -999,9 +1008,14 @@ class CoupledSimulation:
             "aphi_error_before_correction": level.error_before,
             "aphi_error": report.worst_error,
             "correction": level.correction,
-            "gas_volume_change": (gas_after - gas_before) / max(abs(gas_before), 1e-300),
-            "phi_integral_change": (report.phi_integral[1] - report.phi_integral[0])
+            "gas_volume_change": gas_after - gas_before,  # m^dim (per unit depth in 2D)
+            "gas_volume_before": gas_before,
+            # integral(phi) of the porosity recomputed from the grains, before its correction
+            "phi_integral_change_recomputed": (report.phi_integral[1] - report.phi_integral[0])
             / report.phi_integral[0],
+            "phi_integral_change": (report.phi_integral[2] - report.phi_integral[0])
+            / report.phi_integral[0],
+            "porosity_correction": report.porosity_correction,
             "phi_jump": report.phi_jump,
         }
         self.remesh_log.append(record)
@@ -1010,11 +1024,11 @@ class CoupledSimulation:
         log.info(
             "remesh %d at step %d (t = %.6g s): %d -> %d cells; mesh %.3f s, fluid rebuild "
             "%.3f s, transfer %.3f s; integral(a phi) off by %.3g before the correction, "
-            "%.3g after; gas volume changed by %.3g (relative)",
+            "%.3g after; gas volume changed by %.3g m^%d (of %.3g)",
             self.remeshes, self.steps_done, self.t, cells_before, record["cells_after"],
             seconds["mesh"], seconds["fluid_build"], seconds["transfer"],
             record["aphi_error_before_correction"], record["aphi_error"],
-            record["gas_volume_change"],
+            record["gas_volume_change"], self.dim, gas_before,
         )  # fmt: skip
         return record
 

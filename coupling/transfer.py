@@ -167,6 +167,42 @@ def conserve_product(
     return ConservationReport(target, before, integral(a, phi), c)
 
 
+def conserve_porosity(phi, target: float, floor: float) -> float:
+    """Correct the P1 porosity ``phi`` in place so that integral(phi) = ``target`` (m^dim):
+    phi <- phi + c w(phi), w = 4 (phi - floor) (1 - phi) / (1 - floor)^2 on [floor, 1], so
+    that nodes at the floor and free of grains keep their value and, for |c| <= 1/4, values in
+    [floor, 1] stay there. Collective. Returns c.
+
+    After a remesh the porosity recomputed from the grains misses what the old one held
+    (clipping at the floor on the new nodal volumes, the relaxation's memory); this gives the
+    fluid back the same pore volume, so that both integral(a phi) and integral((1 - a) phi)
+    can be kept.
+
+    Raises:
+        RuntimeError: no node between the floor and 1, or |c| > 1/4.
+    """
+    before = integral(phi)
+    if before == target:
+        return 0.0
+    values = phi.x.array
+    inside = (values >= floor) & (values <= 1.0)
+    weight = dolfinx.fem.Function(phi.function_space)
+    weight.x.array[:] = np.where(inside, 4.0 * (values - floor) * (1.0 - values), 0.0)
+    weight.x.array[:] /= (1.0 - floor) ** 2
+    room = integral(weight)
+    if room <= NO_ROOM * abs(target):
+        raise RuntimeError(f"phi: no porosity between the floor {floor} and 1 to correct on")
+    c = (target - before) / room
+    if abs(c) > MAX_CORRECTION:
+        raise RuntimeError(
+            f"phi: the pore volume correction c = {c!r} exceeds {MAX_CORRECTION} (phi would "
+            f"leave [{floor}, 1]): the porosity on the new mesh differs too much"
+        )
+    values += c * weight.x.array
+    phi.x.scatter_forward()
+    return c
+
+
 @dataclass
 class RemeshResult:
     """Attributes:
@@ -235,15 +271,18 @@ class FluidTransferReport:
     Attributes:
         conservation: integral(a phi) correction per time level (``U_a``, ``U_n_a``,
             ``U_nm1_a``); empty with one fluid.
-        phi_integral: integral(phi) before and after, m^dim (changes only where the new
-            porosity is clipped at the floor).
+        phi_integral: integral(phi) before, after recomputing it from the grains (it
+            changes where the new porosity is clipped at the floor, and by the relaxation's
+            memory), and after ``conserve_porosity``, m^dim.
+        porosity_correction: c of ``conserve_porosity`` (0 without ``update_porosity``).
         phi_jump: max |phi - phi(grains)| on the old mesh, the lag of the relaxed porosity that a
             recomputed porosity drops (0 without ``update_porosity``).
     """
 
     conservation: dict[str, ConservationReport]
-    phi_integral: tuple[float, float]
+    phi_integral: tuple[float, float, float]
     phi_jump: float
+    porosity_correction: float
 
     @property
     def worst_error(self) -> float:
@@ -257,6 +296,7 @@ def transfer_fluid(
     *,
     update_porosity: Callable[[dolfinx.fem.Function], None] | None = None,
     old_porosity: dolfinx.fem.Function | None = None,
+    porosity_floor: float = 0.0,
 ) -> FluidTransferReport:
     """Move a FluidSolver's state onto a new FluidSolver of the same config on another mesh.
 
@@ -265,7 +305,8 @@ def transfer_fluid(
     the nodal ``load`` (a dual vector, which interpolation would not keep) is zeroed: the
     coupling rebuilds it from its debt before every step. With ``update_porosity(phi_new)``
     the current porosity is recomputed (from the grains) instead, ``phi_n`` is set to it (both
-    are the last accepted level) and ``phi_nm1`` keeps the interpolated difference
+    are the last accepted level), corrected to the old integral(phi) (``conserve_porosity``
+    with ``porosity_floor``), and ``phi_nm1`` keeps the interpolated difference
     ``phi_nm1 - phi_n`` (the rate BDF2 sees). Then each level's a is corrected so that its
     integral(a phi) is the old one (``conserve_product``), and ``new.restore`` takes it all
     (time, step count, dt_prev). ``old_porosity``: the porosity the grains give on the old
@@ -277,10 +318,13 @@ def transfer_fluid(
     phi_before = integral(fields["phi"])
     moved = transfer(fields, spaces)
     moved["load"].x.array[:] = 0.0
-    jump = 0.0
+    jump = c_phi = 0.0
+    recomputed = integral(moved["phi"])
     if update_porosity is not None:
         lag_nm1 = moved["phi_nm1"].x.array - moved["phi_n"].x.array
         update_porosity(moved["phi"])
+        recomputed = integral(moved["phi"])
+        c_phi = conserve_porosity(moved["phi"], phi_before, porosity_floor)
         moved["phi_n"].x.array[:] = moved["phi"].x.array
         moved["phi_nm1"].x.array[:] = moved["phi"].x.array + lag_nm1
         if old_porosity is not None:
@@ -292,4 +336,5 @@ def transfer_fluid(
         if a in targets
     }
     new.restore(moved, scalars)
-    return FluidTransferReport(reports, (phi_before, integral(moved["phi"])), jump)
+    integrals = (phi_before, recomputed, integral(moved["phi"]))
+    return FluidTransferReport(reports, integrals, jump, c_phi)

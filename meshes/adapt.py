@@ -10,7 +10,8 @@ squares, the inlet and band sizes of the MeshSpec still apply), with the cell si
            linear from min to max_cell_size   over band_width < d < band_width + growth,
            max_cell_size                      further away,
 
-where d is the distance to the contour a = 0.5 of the concentration on the old mesh.
+where d is the distance to the contour a = 0.5 of the concentration on the old mesh (and to
+the other contours of ``AdaptSpec.levels``, and to the ``seeds`` points: the inlets).
 
 How the distance reaches gmsh: each rank finds, in its owned cells, the points where the P1
 field crosses 0.5 along the cell edges (linear interpolation) plus the mean of each cell's
@@ -73,6 +74,9 @@ class AdaptSpec:
             grain's P1 porosity share spread over a cell a few grains wide; cell-centred void
             fraction schemes in the unresolved CFD-DEM literature are usually run at 3 or more
             diameters, so raise it for such a deposition.
+        levels: the contours of a refined along (default the interface a = 0.5); adding a
+            level near 1 (0.9) also refines a diffuse plume of gas that has no a = 0.5 contour
+            yet (a gas column one cell wide).
         at_start: remesh once before the first step too (the initial interface, the inlets).
         refine_inlets: the inlet boundaries count as interface (the other phase enters
             there), so that they stay refined before the gas has made an a = 0.5 contour.
@@ -84,6 +88,7 @@ class AdaptSpec:
     band_width: float = 2e-3
     growth: float | None = None
     min_cell_size_over_grain_diameter: float = 2.0
+    levels: tuple[float, ...] = (INTERFACE_LEVEL,)
     at_start: bool = False
     refine_inlets: bool = True
 
@@ -103,6 +108,8 @@ class AdaptSpec:
             raise ValueError(f"band_width: must be >= 0 m (got {self.band_width!r})")
         if self.growth is not None and not (self.growth > 0 and math.isfinite(self.growth)):
             raise ValueError(f"growth: must be > 0 m or None (got {self.growth!r})")
+        if not self.levels or not all(0.0 < level < 1.0 for level in self.levels):
+            raise ValueError(f"levels: must be values in (0, 1) (got {self.levels!r})")
         if not self.min_cell_size_over_grain_diameter >= 1.0:
             raise ValueError(
                 "min_cell_size_over_grain_diameter: must be >= 1 (cells larger than grains) "
@@ -256,10 +263,13 @@ class InterfaceSize:
         return min(lc, h)
 
 
-def gather_interface_points(indicator, root: int = 0) -> np.ndarray | None:
-    """All ranks' interface points on ``root`` ((n, 3), m), None elsewhere. Collective."""
+def gather_interface_points(
+    indicator, root: int = 0, levels: tuple[float, ...] = (INTERFACE_LEVEL,)
+) -> np.ndarray | None:
+    """All ranks' points of the contours ``levels`` on ``root`` ((n, 3), m), None elsewhere.
+    Collective."""
     indicator.x.scatter_forward()
-    local = interface_points(indicator)
+    local = np.concatenate([interface_points(indicator, level) for level in levels])
     gathered = indicator.function_space.mesh.comm.gather(local, root=root)
     return None if gathered is None else np.concatenate(gathered)
 
@@ -287,7 +297,7 @@ def remesh(domain: Domain, spec: AdaptSpec, mesh_spec: MeshSpec, indicator, seed
     smallest, largest, growth = spec.sizes(mesh_spec)
     comm: MPI.Comm = domain.comm
     start = time.perf_counter()
-    points = gather_interface_points(indicator)
+    points = gather_interface_points(indicator, levels=spec.levels)
     size = None
     if comm.rank == 0 and seeds is not None:
         seeds = np.asarray(seeds, dtype=np.float64)

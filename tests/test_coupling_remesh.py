@@ -81,11 +81,12 @@ def test_remeshing_keeps_the_liquid_volume_and_refines(stepped):
             print(
                 f"\nremesh at step {record['step']}: integral(a phi) off by "
                 f"{record['aphi_error_before_correction']:.2e} before the correction, "
-                f"{record['aphi_error']:.2e} after; gas volume {record['gas_volume_change']:.2e}"
+                f"{record['aphi_error']:.2e} after; gas volume changed by "
+                f"{record['gas_volume_change'] / record['gas_volume_before']:.2e} (relative)"
             )
         assert record["aphi_error"] < 1e-12  # the correction is exact to round-off
         assert record["aphi_error_before_correction"] > 1e-9  # ... and had work to do
-        assert abs(record["gas_volume_change"]) < 1e-9
+        assert abs(record["gas_volume_change"]) < 1e-9 * record["gas_volume_before"]
         assert abs(record["phi_integral_change"]) < 1e-12  # the grains' porosity is exact
     # the inlet and the gas near it are refined below the scene's 2 mm cells
     assert log[0]["cells_after"] > 1.3 * log[0]["cells_before"]
@@ -131,18 +132,22 @@ def test_checkpoint_after_a_remesh_restores_and_goes_on(mpi_tmp_path):
     # both go on for 2 steps: the second remeshes again before step 5
     more = first.replace(time=TimeConfig(dt=first.time.dt, t_end=5 * first.time.dt))
     restored = CoupledSimulation(more, comm).restore(run.out / CHECKPOINT_NAME)
-    assert (restored.steps_done, restored.remeshes) == (3, 1)
-    assert restored._global_cells() == whole._global_cells()
-    for sim in (whole, restored):
+    # restored into an initialised simulation: it leaves the scene's mesh for the stored one
+    initialised = CoupledSimulation(more, comm).initialise().restore(run.out / CHECKPOINT_NAME)
+    for sim in (restored, initialised):
+        assert (sim.steps_done, sim.remeshes) == (3, 1)
+        assert sim._global_cells() == whole._global_cells()
+    for sim in (whole, restored, initialised):
         sim.step()
         sim.step()
-    assert whole.remeshes == restored.remeshes == 2
+    assert whole.remeshes == restored.remeshes == initialised.remeshes == 2
     assert restored.t == pytest.approx(whole.t, rel=1e-14)
+    np.testing.assert_allclose(_global_scalars(initialised), _global_scalars(restored), rtol=1e-12)
     # on 2 ranks the restored mesh may be partitioned otherwise: the fluid's round-off (MUMPS)
     # then reaches the grains through their capped Gauss-Seidel and comes back into a
-    # (test_air_injection's PARTITION_TOLERANCE); measured after 2 steps: 9e-12 m in grain
-    # positions, 1.2e-8 relative in min a
-    tolerance, position = (1e-12, 1e-14) if comm.size == 1 else (1e-6, 1e-10)
+    # (test_air_injection's PARTITION_TOLERANCE); measured after 2 steps, over runs: 9e-12 to
+    # 3.5e-10 m in grain positions (1e-6 grain diameters), 1.2e-8 relative in min a
+    tolerance, position = (1e-12, 1e-14) if comm.size == 1 else (1e-6, 1e-8)
     np.testing.assert_allclose(_global_scalars(restored), _global_scalars(whole), rtol=tolerance)
     np.testing.assert_allclose(restored.state.x, whole.state.x, rtol=0, atol=position)
 

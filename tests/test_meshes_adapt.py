@@ -52,6 +52,8 @@ def adapted(old):
         ({"band_width": -1.0}, "band_width"),
         ({"growth": 0.0}, "growth"),
         ({"min_cell_size_over_grain_diameter": 0.5}, "min_cell_size_over_grain_diameter"),
+        ({"levels": (0.5, 1.0)}, "levels"),
+        ({"levels": ()}, "levels"),
     ],
 )
 def test_bad_parameters_name_their_field(kwargs, field):
@@ -213,3 +215,44 @@ def test_remesh_in_3d_keeps_names_volume_and_integral():
     cells = new.comm.allreduce(new.mesh.topology.index_map(3).size_local, op=MPI.SUM)
     assert cells > new.comm.allreduce(domain.mesh.topology.index_map(3).size_local, op=MPI.SUM)
     assert result.conservation.error_after < 1e-12
+
+
+@pytest.mark.mpi
+def test_seeds_refine_where_there_is_no_interface_yet(old):
+    domain, _, _ = old
+    liquid = dolfinx.fem.Function(dolfinx.fem.functionspace(domain.mesh, ("Lagrange", 1)))
+    liquid.x.array[:] = 1.0  # no a = 0.5 contour: only the seeds (the inlet) refine
+    inlet = domain.boundary_segments("inlet")
+    seeds = np.concatenate([inlet.reshape(-1, 2), inlet.mean(axis=1)])
+    plain = remesh(domain, ADAPT, MESH, liquid)
+    seeded = remesh(domain, ADAPT, MESH, liquid, seeds)
+    assert global_cells(plain) == global_cells(domain)  # the builder's own mesh again
+    assert global_cells(seeded) > global_cells(plain)
+    mesh = seeded.mesh
+    owned = np.arange(mesh.topology.index_map(2).size_local, dtype=np.int32)
+    h = mesh.h(2, owned)
+    centers = dolfinx.mesh.compute_midpoints(mesh, 2, owned)
+    near = h[np.hypot(centers[:, 0] - 0.05, centers[:, 1]) < ADAPT.band_width]
+    largest = mesh.comm.allreduce(float(near.max()) if near.size else 0.0, op=MPI.MAX)
+    assert 0.0 < largest <= 1.6 * ADAPT.min_cell_size
+
+
+@pytest.mark.mpi
+def test_porosity_correction_restores_the_pore_volume_within_the_floor(old):
+    from coupling.transfer import conserve_porosity
+
+    _, _, phi = old
+    floor = 0.05
+    porosity = dolfinx.fem.Function(phi.function_space)
+    porosity.interpolate(lambda x: np.clip(0.5 + 0.6 * np.sin(60 * x[0] * x[1]), floor, 1.0))
+    before = porosity.x.array.copy()
+    target = 0.999 * integral(porosity)
+    c = conserve_porosity(porosity, target, floor)
+    assert c != 0.0
+    assert integral(porosity) == pytest.approx(target, rel=1e-13, abs=0)
+    values = porosity.x.array
+    assert np.all(values >= floor) and np.all(values <= 1.0)
+    fixed = (before == floor) | (before == 1.0)
+    assert np.all(values[fixed] == before[fixed])
+    with pytest.raises(RuntimeError, match=r"^phi: the pore volume correction"):
+        conserve_porosity(porosity, 0.5 * target, floor)

@@ -524,6 +524,10 @@ def simulate(scene: Scene, run) -> dict:
         "gauss_seidel_max": int(gs.max()),
         "gauss_seidel_cap_hits": stats["gs_cap"],
         "momentum_defect": sim.diagnostics().get("momentum_defect", float("nan")),
+        # mesh adaptation (--set adapt.every=N ...): remeshes and the worst relative change of
+        # integral(a phi) across one (after the interface correction)
+        "remeshes": sim.remeshes,
+        "remesh_aphi_error_max": max((r["aphi_error"] for r in sim.remesh_log), default=0.0),
     }
     return summary
 

@@ -160,14 +160,16 @@ def cavity_worker(args, **variant):
 
     solver = _cavity_solver(args, **variant)
     solver.step(args.dt)
-    stats, walls_s = [], []
+    stats, walls_s, cpu_s = [], [], []
     for _ in range(args.steps):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         stats.append(solver.step(args.dt))
         walls_s.append(time.perf_counter() - start)
+        cpu_s.append(time.process_time() - cpu)
     return {
         "nodes": solver.mesh.topology.index_map(0).size_global,
         "step_s": float(np.mean(walls_s)),
+        "step_cpu_s": float(np.mean(cpu_s)),
         "newton_its": float(np.mean([s.newton_its for s in stats])),
         "linear_its": float(np.mean([s.linear_its for s in stats])),
     }
@@ -176,16 +178,16 @@ def cavity_worker(args, **variant):
 def single_newton_accuracy(args, steps, dt):
     """The cavity after ``steps`` steps of ``dt`` with one Newton iteration per step against
     converged Newton (both with the lagged LU): max |v| difference over the lid speed, max |p|
-    difference over max |p|, and the time per step of each."""
+    difference over max |p|, and the CPU time per step of each, s."""
     import numpy as np
 
     fields, cost = {}, {}
     for newton in ("converged", "single"):
         solver = _cavity_solver(args, linear="lagged_lu", newton=newton)
-        start = time.perf_counter()
+        start = time.process_time()
         for _ in range(steps):
             solver.step(dt)
-        cost[newton] = (time.perf_counter() - start) / steps
+        cost[newton] = (time.process_time() - start) / steps
         fields[newton] = (solver.v.x.array.copy(), solver.p.x.array.copy())
     (v_ref, p_ref), (v, p) = fields["converged"], fields["single"]
     return {
@@ -195,28 +197,30 @@ def single_newton_accuracy(args, steps, dt):
         "v_error_over_lid_speed": float(np.abs(v - v_ref).max() / 0.01),
         "p_error_over_max_p": float(np.abs(p - p_ref).max() / np.abs(p_ref).max()),
         "max_speed_over_lid_speed": float(np.abs(v_ref).max() / 0.01),
-        "step_s": cost,
+        "step_cpu_s": cost,
     }
 
 
 def _best(function, repeats):
-    """The shortest of ``repeats`` timed calls, s (after one untimed call): the cost of a part
-    with the least interference from other jobs on a shared machine."""
+    """The shortest of ``repeats`` calls in CPU time of this process, s (after one untimed
+    call): the cost of a part with the least interference from other jobs on a shared
+    machine (a time-sliced core inflates wall times, not CPU times)."""
     function()
     best = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         function()
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
     return best
 
 
 def cavity_profile(args, linear="lagged_lu", newton="converged", repeats=10):
     """The split of one cavity step (the scene of ``cavity_worker``) into its parts.
 
-    Each part is timed alone (best of ``repeats``, s) and counted over ``args.steps`` steps
-    (calls per step); ``per_step_s`` is count x time, ``rest_s`` what the step's median wall
-    time leaves (FGMRES orthogonalisation, SNES and Python, contention)."""
+    Each part is timed alone (best of ``repeats`` in CPU time, s) and counted over
+    ``args.steps`` steps (calls per step); ``per_step_s`` is count x time, ``rest_s`` what the
+    step's median CPU time leaves (FGMRES orthogonalisation, SNES, Python, and the parts'
+    spread)."""
     import dolfinx
     import dolfinx.fem.petsc
     import numpy as np
@@ -241,11 +245,12 @@ def cavity_profile(args, linear="lagged_lu", newton="converged", repeats=10):
     if lu is not None:
         lu.apply = counted("lu_solve", lu.apply)
     factorisations = lu.factorisations if lu is not None else 0
-    walls_s, stats = [], []
+    walls_s, cpu_s, stats = [], [], []
     for _ in range(args.steps):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         stats.append(fluid.step(args.dt))
         walls_s.append(time.perf_counter() - start)
+        cpu_s.append(time.process_time() - cpu)
     n = args.steps
     per_call = {name: count / n for name, count in counts.items()}
     if lu is None:  # MUMPS each Newton iteration: one factorisation and one solve each
@@ -290,23 +295,28 @@ def cavity_profile(args, linear="lagged_lu", newton="converged", repeats=10):
         "cellwise_update": _best(fluid._cellwise.update, repeats),
         "bc_application": _best(apply_bcs, repeats),
     }
+    # the packing inside the residual and the Jacobian: the solver's own (fluid.packing),
+    # and dolfinx's for comparison
+    assembly = residual.__self__
     packs = {
-        "pack_residual_coefficients": _best(
+        "of_which_pack_residual": _best(assembly.pack_F.pack, repeats),
+        "of_which_pack_jacobian": _best(assembly.pack_J.pack, repeats),
+        "dolfinx_pack_residual": _best(
             lambda: dolfinx.fem.pack_coefficients(fluid.problem.F), repeats
         ),
-        "pack_jacobian_coefficients": _best(
+        "dolfinx_pack_jacobian": _best(
             lambda: dolfinx.fem.pack_coefficients(fluid.problem.J), repeats
         ),
     }
     ksp.destroy()
-    step = float(np.median(walls_s))
+    step = float(np.median(cpu_s))
     per_step = {name: unit[name] * per_call[name] for name in unit}
     return {
         "linear": linear,
         "newton": newton,
         "nodes": fluid.mesh.topology.index_map(0).size_global,
-        "step_s": step,
-        "step_mean_s": float(np.mean(walls_s)),
+        "step_cpu_s": step,
+        "step_wall_s": float(np.median(walls_s)),
         "calls_per_step": per_call,
         "unit_s": unit | packs,
         "per_step_s": per_step,
@@ -353,7 +363,8 @@ def _migflow_step(python, args, env):
 def migflow_comparison(args, env):
     """MigFlow and the sparge variants in turn, ``args.rounds`` times (so that a change of
     load on a shared machine hits both); each ratio is taken within a round, and the
-    summary is the median over the rounds."""
+    summary is the median over the rounds, of wall times and of CPU times (the latter hardly
+    changed by other jobs time-slicing the cores)."""
     import numpy as np
 
     python = _migflow_python()
@@ -371,10 +382,13 @@ def migflow_comparison(args, env):
     def median(values):
         return float(np.median(values))
 
-    ratios = {
-        name: median([r["sparge"][name]["step_s"] / r["migflow"]["step_s"] for r in rounds])
-        for name in CAVITY_VARIANTS
-    }
+    ratios, cpu_ratios = (
+        {
+            name: median([r["sparge"][name][key] / r["migflow"][key] for r in rounds])
+            for name in CAVITY_VARIANTS
+        }
+        for key in ("step_s", "step_cpu_s")
+    )
     result = {
         "cell_size": args.cavity_h,
         "dt": args.dt,
@@ -383,19 +397,22 @@ def migflow_comparison(args, env):
         "migflow": {
             "nodes": rounds[0]["migflow"]["nodes"],
             "step_s": median([r["migflow"]["step_s"] for r in rounds]),
+            "step_cpu_s": median([r["migflow"]["step_cpu_s"] for r in rounds]),
         },
         "sparge": {
             name: {
                 "nodes": rounds[0]["sparge"][name]["nodes"],
                 "step_s": median([r["sparge"][name]["step_s"] for r in rounds]),
+                "step_cpu_s": median([r["sparge"][name]["step_cpu_s"] for r in rounds]),
                 "newton_its": rounds[-1]["sparge"][name]["newton_its"],
                 "linear_its": rounds[-1]["sparge"][name]["linear_its"],
             }
             for name in CAVITY_VARIANTS
         },
         "ratio_sparge_over_migflow": ratios,
+        "cpu_ratio_sparge_over_migflow": cpu_ratios,
     }
-    print(json.dumps({"ratio_sparge_over_migflow": ratios}))
+    print(json.dumps({"ratio_sparge_over_migflow": ratios, "cpu_ratio": cpu_ratios}))
     return result
 
 

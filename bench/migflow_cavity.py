@@ -1,8 +1,8 @@
 """MigFlow 1.4 side of bench/fluid_step.py (run by the MigFlow venv's Python 3.11).
 
 A lid-driven unit cavity, one fluid, gmsh mesh of size h; prints one JSON line with the node
-count and the mean wall time of ``FluidProblem.implicit_euler`` (MigFlow's fluid step: one
-Newton iteration, Pardiso). Usage: python migflow_cavity.py H STEPS DT
+count and the mean wall and CPU times of ``FluidProblem.implicit_euler`` (MigFlow's fluid step:
+one Newton iteration, Pardiso). Usage: python migflow_cavity.py H STEPS DT
 """
 
 import json
@@ -43,12 +43,14 @@ def main():
     f.set_wall_boundary("top", velocity=[0.01, 0])
     f.set_strong_boundary("top", velocity=[0.01, 0])
     f.implicit_euler(dt)  # warm-up
-    times = []
+    times, cpu = [], []
     for _ in range(steps):
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         f.implicit_euler(dt)
         times.append(time.perf_counter() - start)
-    print(json.dumps({"nodes": int(f.n_nodes()), "step_s": float(np.mean(times))}))
+        cpu.append(time.process_time() - cpu_start)
+    result = {"nodes": int(f.n_nodes()), "step_s": float(np.mean(times))}
+    print(json.dumps(result | {"step_cpu_s": float(np.mean(cpu))}))
 
 
 if __name__ == "__main__":

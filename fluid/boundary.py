@@ -15,7 +15,7 @@ import ufl
 from mpi4py import MPI
 
 from fluid.config import BoundaryCondition, FluidConfig
-from fluid.expression import compile_expression
+from fluid.expression import compile_expression, depends_on_time
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +67,8 @@ def concentration_in(config: FluidConfig, bc: BoundaryCondition, mesh, time):
     a_in = dolfinx.fem.Function(V)
     evaluate = compile_expression(text, "phase")
     a_in.interpolate(lambda x: evaluate(x, float(time.value)))
+    if not depends_on_time(text):
+        return a_in
     return a_in, (lambda t: a_in.interpolate(lambda x: evaluate(x, t)))
 
 
@@ -175,7 +177,8 @@ def build_boundaries(domain, config: FluidConfig, W, V, time) -> BoundarySetup:
                 components.copy(g, targets)
 
             update(float(time.value))
-            setup.updates.append(update)
+            if any(depends_on_time(e) for e in bc.velocity):
+                setup.updates.append(update)
 
     setup.bcs = velocity_bcs + [s[0] for s in slip] + [b for s in no_slip for b in s[0]]
     return setup

@@ -211,9 +211,9 @@ class SolverConfig:
             one Newton iteration per step from the previous state (a linearised step, as
             MigFlow takes), ``snes_type ksponly``; a step then costs one residual, one Jacobian
             and one linear solve, and the nonlinear residual is left unconverged. Its error
-            against the converged steps is measured in fluid/README.md (cavity: 1e-5 of the
-            lid speed after 10 steps of 1e-3 s); a step still fails (and is retried) when its
-            linear solve fails or gives NaN.
+            against converged steps (fluid/README.md), lid-driven cavity after 100 steps: max
+            |v| difference 7.7e-6 of the lid speed with dt = 1e-3 s, 6.3e-5 with 1e-2 s. A step
+            still fails (and is retried) when its linear solve fails or gives NaN.
         petsc_options: extra PETSc options (without the ``fluid_`` prefix), applied after the
             defaults; options on the mpirun line win over both.
     """

@@ -102,3 +102,10 @@ def compile_expression(text: str, field_name: str = "expression") -> Callable:
         return np.broadcast_to(np.asarray(values, dtype=np.float64), x.shape[1:]).copy()
 
     return evaluate
+
+
+def depends_on_time(text: str) -> bool:
+    """Whether the (valid) expression ``text`` uses ``t``: boundary data without it are
+    interpolated once, not at every step."""
+    tree = check_expression(text, "expression")
+    return any(isinstance(node, ast.Name) and node.id == "t" for node in ast.walk(tree))

@@ -16,10 +16,11 @@ One coupled step t^n -> t^{n+1} (ARCHITECTURE.md, "One coupled step, as data"); 
 time levels, x^n the grain centres at the start of the step:
 
 1. locate the grains at x^n; porosity phi^{n+1} := phi^n + omega (phi(x^n) - phi^n) (the fluid's
-   new level is built from the grains' current positions, under-relaxed by
-   ``CouplingConfig.porosity_relaxation`` omega, which dense beds need; the fluid keeps phi^n);
+   new level is built from the grains' current positions, under-relaxed node by node where
+   the bed is dense (``CouplingConfig.dense_relaxation``, ``porosity_relaxation``));
 2. drag coefficient c_p from the slip u^n(x^n) - v_p^n (u^n the fluid's last interstitial
-   velocity), implicit drag fields K, u_s (from c_p and v_p^n) for the fluid;
+   velocity), implicit drag fields K, u_s (from c_p, less the part that the grains' own response
+   takes, and v_p^n) for the fluid;
 3. fluid step to t^{n+1} with phi^{n+1}, K, u_s and the nodal load of the *debt* (below);
 4. sample the new fluid at x^n: u^{n+1}, and the pressure gradient G^{n+1} as the P1 nodal
    (lumped L2) projection of grad p^{n+1} (see ``_PressureGradient``);
@@ -69,6 +70,8 @@ BUILD_STEPS = ("mesh", "fluid", "grains", "locator", "porosity")
 CHECKPOINT_NAME = "checkpoint.h5"
 #: the coordinate axis each side of a generated box is normal to
 _SIDE_AXES = {"left": 0, "right": 0, "bottom": 1, "top": 1, "back": 2, "front": 2}
+#: dense_relaxation's omega = this times phi / (1 - phi) (1 would be the stability limit)
+DENSE_RELAXATION_MARGIN = 0.8
 #: cap on the grain sub-steps per fluid step chosen from the grain and fluid speeds
 MAX_GRAIN_SUBSTEPS = 64
 
@@ -99,6 +102,20 @@ class CouplingConfig:
             that momentum is exchanged exactly; False: drop that first-order difference (counted
             in ``MomentumLedger.lost``). In dense beds, where c_p is large and contacts change
             the grains' velocities abruptly, the carried load can feed an instability.
+        porosity_relaxation: the largest omega in phi^{n+1} = phi^n + omega (phi(x^n) - phi^n),
+            in (0, 1].
+        dense_relaxation: cap omega node by node at ``DENSE_RELAXATION_MARGIN`` phi / (1 - phi)
+            (phi the fluid's current porosity there). The fluid learns the grains' motion one
+            step late, through the porosity change, while grains with a stiff drag follow the
+            fluid at once; for a dense bed lifted by a through-flow that is a gain of
+            -omega (1 - phi) / phi per step on the grains' velocity (a period-2 oscillation
+            that grows when it exceeds 1 in size: below phi = 0.5 at omega = 1). Measured: a
+            2D bed of porosity 0.2 under an inflow oscillates at omega 0.5 and settles into
+            a steady lift at Q/W within 4 steps at 0.2. Dilute regions keep omega = 1.
+        debt_delivery: the fraction theta of the debt delivered to the fluid each step, (0, 1].
+        grain_response: the fluid's implicit drag coefficient includes the grains' response
+            within the step (``CoupledSimulation._fluid_drag_coefficient``): stiff grains
+            resist the fluid by their inertia instead of locking it to their velocity.
     """
 
     drag_law: DragLaw = "di_felice"
@@ -109,8 +126,10 @@ class CouplingConfig:
     clamp_width: float = 0.01
     remove_outside: bool = True
     exact_exchange: bool = True
-    porosity_relaxation: float = 0.5
+    porosity_relaxation: float = 1.0
+    dense_relaxation: bool = True
     debt_delivery: float = 1.0
+    grain_response: bool = True
 
     def __post_init__(self):
         if self.drag_law not in DRAG_LAWS:
@@ -347,6 +366,7 @@ class CoupledSimulation:
         self._build_exchange()
         self.grain_volume = grain_volume(self.state.r, gdim)
         self.debt = np.zeros((self.state.n, gdim))
+        self.held = np.ones(self.state.n)
         self.ledger = MomentumLedger(gdim)
         self.location = self.locator.locate(self.state.x)
         self._refuse_outside(self.location)
@@ -455,8 +475,8 @@ class CoupledSimulation:
                 at_start = self._sample()  # u^n at x^n
                 forces = self._forces(at_start, st.v)
                 if cfg.implicit_drag:
-                    self._implicit_fields(forces.coefficient)
-                    K_fluid_c = forces.coefficient.copy()  # the c_p inside the fluid's K
+                    K_fluid_c = self._fluid_drag_coefficient(forces.coefficient, dt)
+                    self._implicit_fields(K_fluid_c)
                     u_s = st.v.copy()
                 self._set_fluid_drag(enabled=cfg.implicit_drag)
                 from coupling.exchange import reaction_loads
@@ -482,15 +502,19 @@ class CoupledSimulation:
         h = dt / n_sub
         received = np.zeros_like(st.v)
         grain_stats = None
+        v_start = v_free = st.v.copy()
         for _ in range(n_sub):
             with self.timer("coupling"):
                 c = self._forces(at_new, st.v).coefficient
                 rate = c / st.m
+                v_free = self._free_velocity(h, pressure_force, rate, at_new.u, v_free)
             with self.timer("contacts"):
                 grain_stats = self.grain_solver.step(
                     h, force=pressure_force, drag_coefficient=rate, fluid_velocity=at_new.u
                 )
             received += c[:, None] * (at_new.u - st.v)
+        with self.timer("coupling"):
+            self.held = _held_fraction(v_start, v_free, st.v, self.held)
         with self.timer("coupling"):
             drag_received = received / n_sub  # sub-step average of c_p (u - v_new)
             received = drag_received + pressure_force  # F̄_p
@@ -533,13 +557,19 @@ class CoupledSimulation:
 
     # ------------------------------------------------------------------ pieces of a step
     def _update_porosity(self, location):
-        """The fluid's phi^{n+1}: phi(x^n), relaxed by ``porosity_relaxation`` towards it."""
-        omega = self.config.porosity_relaxation
+        """The fluid's phi^{n+1}: phi(x^n), relaxed towards it (``porosity_relaxation``,
+        ``dense_relaxation``)."""
+        cfg = self.config
         phi = self.fluid.phi.x.array
-        old = phi.copy() if omega < 1.0 else None
+        old = phi.copy()
         self.porosity.update(location, self.grain_volume, self.fluid.phi)
-        if old is not None:
-            phi[:] = old + omega * (phi - old)
+        omega = np.full_like(old, cfg.porosity_relaxation)
+        if cfg.dense_relaxation:
+            dense = old < 1.0
+            omega[dense] = np.minimum(
+                omega[dense], DENSE_RELAXATION_MARGIN * old[dense] / (1.0 - old[dense])
+            )
+        phi[:] = old + omega * (phi - old)
 
     def _sample(self):
         from coupling.sample import FluidAtGrains, sample_field, sample_fluid
@@ -559,6 +589,44 @@ class CoupledSimulation:
             volume=self.grain_volume,
             velocity=velocity,
         )
+
+    def _fluid_drag_coefficient(self, coefficient, dt):
+        """Per grain, the coefficient of the fluid's implicit drag K (u - v_p^n) in the coming
+        step (kg/s; 2D kg/(m s)).
+
+        ``grain_response`` off: c_p, as if the grains kept v_p^n through the step. On:
+        c_p (S + (1 - S) h_p), S = mean over the n grain sub-steps of r^j, r = 1 / (1 + h c_p /
+        m_p), h = dt / n: c_p S is the mean drag that n implicit sub-steps give a free grain of
+        velocity v_p^n in a fluid of velocity u; when h c_p / m_p >> 1 it is about m_p / dt:
+        the grain follows the fluid and resists it by its inertia, not by a drag that would
+        lock the fluid to v_p^n. The lock makes a dense bed with a through-flow oscillate with
+        period 2 (the fluid's pressure balances c_p (u - v_p^n), and the grains then receive
+        (1 - phi) / phi times that as pressure force: a gain -(1 - phi) / phi per step; with
+        c_p S it is -S (1 - phi) / phi). h_p in [0, 1] is how much of its free velocity change
+        the contacts took from grain p in the last step (``_held_fraction``): a grain held
+        still by its neighbours or a wall resists with its whole drag c_p. n is the last
+        step's number of sub-steps.
+        """
+        c = np.array(coefficient, dtype=np.float64)
+        if not self.config.grain_response:
+            return c
+        n = max(1, int(self.grain_substeps_last))
+        hk = (dt / n) * c / self.state.m
+        r = 1.0 / (1.0 + hk)
+        S = np.mean(r[:, None] ** np.arange(1, n + 1)[None, :], axis=1)
+        return c * (S + (1.0 - S) * self.held)
+
+    def _free_velocity(self, h, force, rate, u, v):
+        """The velocity a grain of velocity v would reach in a sub-step h without contacts,
+        m/s."""
+        st = self.state
+        g = np.asarray(self.scene.gravity, dtype=np.float64)
+        v_free = (v + h * (g + force / st.m[:, None] + rate[:, None] * u)) / (
+            1.0 + h * rate[:, None]
+        )
+        if st.fixed is not None:
+            v_free[st.fixed] = st.v[st.fixed]
+        return v_free
 
     def _implicit_fields(self, coefficient):
         from coupling.exchange import implicit_drag_fields
@@ -691,6 +759,7 @@ class CoupledSimulation:
         )
         self.grain_volume = self.grain_volume[keep]
         self.debt = self.debt[keep]
+        self.held = self.held[keep]
         self.locator.reset()
 
     # ------------------------------------------------------------------ running
@@ -780,6 +849,7 @@ class CoupledSimulation:
             "dt": self.scene.time.dt,
             "steps_done": self.steps_done,
             "removed_total": self.removed_total,
+            "grain_substeps_last": self.grain_substeps_last,
             "removed_through_walls": self.removed_through_walls,
             "remeshes": self.remeshes,
             "remeshed_at": self._remeshed_at,
@@ -795,6 +865,7 @@ class CoupledSimulation:
             metadata["grain_solver"] = {"steps": solver.steps, "cap_hits": solver.cap_hits}
         if self.coupled:
             arrays["coupling.debt"] = self.debt
+            arrays["coupling.held"] = self.held
             ledger = self.ledger
             arrays["coupling.ledger"] = np.stack([ledger.fluid, ledger.grains, ledger.lost])
             metadata["porosity"] = {
@@ -854,6 +925,7 @@ class CoupledSimulation:
             self.grain_solver.cap_hits = int(metadata["grain_solver"]["cap_hits"])
         if self.coupled:
             self.debt = np.array(arrays["coupling.debt"], dtype=np.float64)
+            self.held = np.array(arrays["coupling.held"], dtype=np.float64)
             self.ledger.fluid, self.ledger.grains, self.ledger.lost = (
                 np.array(row, dtype=np.float64) for row in arrays["coupling.ledger"]
             )
@@ -862,6 +934,9 @@ class CoupledSimulation:
         self.t = float(metadata["t"])
         self.steps_done = int(metadata["steps_done"])
         self.removed_total = int(metadata["removed_total"])
+        self.grain_substeps_last = int(
+            metadata.get("grain_substeps_last", self.scene.time.grain_substeps)
+        )
         self.removed_through_walls = int(metadata.get("removed_through_walls", 0))
         self.remeshes = int(metadata.get("remeshes", 0))
         self._remeshed_at = int(metadata.get("remeshed_at", -1))
@@ -891,6 +966,7 @@ class CoupledSimulation:
 
             self.grain_volume = grain_volume(state.r, self.dim)
             self.debt = np.zeros((state.n, self.dim))
+            self.held = np.ones(state.n)
             self.locator.reset()
             self.location = self.locator.locate(state.x)
             self._refuse_outside(self.location)
@@ -1076,6 +1152,20 @@ def _walls_from(arrays: dict[str, np.ndarray], dim: int):
 
 def _prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
     return {k.removeprefix(prefix): v for k, v in arrays.items() if k.startswith(prefix)}
+
+
+def _held_fraction(v_before, v_free, v_after, previous) -> np.ndarray:
+    """Per grain, how much of its free velocity change over a step (v_free - v_before, the
+    change without contacts) the contacts took away, in [0, 1]: 1 for a grain held still, 0
+    for a free one. A grain whose free change is below round-off keeps its previous value."""
+    free = v_free - v_before
+    norm2 = np.sum(free * free, axis=1)
+    along = np.sum((v_after - v_before) * free, axis=1)
+    scale = np.maximum(np.sum(v_before * v_before, axis=1), np.sum(v_free * v_free, axis=1))
+    moving = norm2 > 1e-24 * np.maximum(scale, 1e-300)
+    out = previous.copy()
+    out[moving] = 1.0 - np.clip(along[moving] / norm2[moving], 0.0, 1.0)
+    return out
 
 
 def _held_anywhere(location) -> np.ndarray:

@@ -113,7 +113,7 @@ def build_scene(case: Case, quick: bool) -> Scene:
     dim = case.dim
     if quick:
         case = replace(case, width=min(case.width, 0.01), bed_height=min(case.bed_height, 4e-3))
-        case = replace(case, ramp_time=min(case.ramp_time, 30 * case.dt), samples=10)
+        case = replace(case, ramp_time=min(case.ramp_time, 60 * case.dt), samples=10)
     size = (case.width, case.height) + ((case.width,) if dim == 3 else ())
     u_max = case.max_velocity or 6.0 * ergun_u_mf(case, 0.2 if dim == 2 else 0.4)
     ramp = f"{u_max!r}*minimum(t/{case.ramp_time!r}, 1)"
@@ -147,10 +147,11 @@ def build_scene(case: Case, quick: bool) -> Scene:
             gauss_seidel=GaussSeidelConfig(tolerance=1e-4 * generation.radius_min / case.dt),
         ),
         # The exactly conserving carried drag load destabilises this dense bed (see
-        # CouplingConfig.exact_exchange), and so does the porosity change handed to the fluid at
-        # once (CouplingConfig.porosity_relaxation): measured on the full bed, 0.5 blows up at
-        # t = 0.11 s, 0.2 at 0.16 s, 0.05 completes (the fluid's porosity lags about 20 steps).
-        coupling=CouplingConfig(exact_exchange=False, porosity_relaxation=0.05),
+        # CouplingConfig.exact_exchange). The porosity handed to the fluid is relaxed only where
+        # the bed is dense (CouplingConfig.dense_relaxation): with a fixed omega, 0.5 blew up at
+        # t = 0.11 s and 0.2 at 0.16 s on the full bed, and 0.05 was needed; with the default
+        # the full bed completes, its pressure drop over U constant within 2 % up to 0.5 u_mf.
+        coupling=CouplingConfig(exact_exchange=False),
         time=TimeConfig(dt=case.dt, t_end=case.ramp_time, grain_substeps=case.substeps),
         output=OutputConfig(history_every=max(1, round(case.ramp_time / case.dt) // 200)),
     )

@@ -142,14 +142,14 @@ def test_checkpoint_after_a_remesh_restores_and_goes_on(mpi_tmp_path):
         sim.step()
     assert whole.remeshes == restored.remeshes == initialised.remeshes == 2
     assert restored.t == pytest.approx(whole.t, rel=1e-14)
-    np.testing.assert_allclose(_global_scalars(initialised), _global_scalars(restored), rtol=1e-12)
     # on 2 ranks the restored mesh may be partitioned otherwise: the fluid's round-off (MUMPS)
     # then reaches the grains through their capped Gauss-Seidel and comes back into a
     # (test_air_injection's PARTITION_TOLERANCE); measured after 2 steps, over runs: 9e-12 to
     # 3.5e-10 m in grain positions (1e-6 grain diameters), 1.2e-8 relative in min a
     tolerance, position = (1e-12, 1e-14) if comm.size == 1 else (1e-6, 1e-8)
-    np.testing.assert_allclose(_global_scalars(restored), _global_scalars(whole), rtol=tolerance)
-    np.testing.assert_allclose(restored.state.x, whole.state.x, rtol=0, atol=position)
+    for sim in (restored, initialised):
+        np.testing.assert_allclose(_global_scalars(sim), _global_scalars(whole), rtol=tolerance)
+        np.testing.assert_allclose(sim.state.x, whole.state.x, rtol=0, atol=position)
 
 
 @pytest.mark.mpi

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from grains import ContactConfig, GaussSeidelConfig, GrainsConfig, GrainSolver, GrainState, Walls
-from grains.gauss_seidel import full_sweep
+from grains.gauss_seidel import _sweep
 from grains.neighbours import PAIR, cell_sort, facet_cells, find_candidates, make_grid
 
 HERE = Path(__file__).resolve().parent
@@ -110,13 +110,14 @@ def sweep_rate(solver, sweeps=20, trials=5):
     C0 = solver._C.copy()
     C0[:, 6 if dim == 2 else 7 :] = 0.0
     nc = C0.shape[0]
-    full_sweep(solver._B.copy(), C0.copy(), ci, cj, dim)  # load
+    everything = np.arange(nc)
+    _sweep(solver._B.copy(), C0.copy(), ci, cj, dim, everything, nc)  # load
     best = 0.0
     for _ in range(trials):
         B, C = solver._B.copy(), C0.copy()
         c0 = time.thread_time()
         for _ in range(sweeps):
-            full_sweep(B, C, ci, cj, dim)
+            _sweep(B, C, ci, cj, dim, everything, nc)
         best = max(best, sweeps * nc / (time.thread_time() - c0))
     return best
 

@@ -35,6 +35,11 @@ sweeps of either kind (the cap). The answer is whatever the sweeps accept: step 
 them a better start. Returns (sweeps, residual of the last full sweep, local solves, CG
 iterations).
 
+The local solve is written out inside the sweep loops: as a separate numba function it was
+not inlined, and each call passed both arrays as 17 words on the stack (the same bits written
+out; A/B sweep rates on the loaded 2-core machine: +17 % to +30 % in one run, within noise in
+another; numba's inline="always" does the same at 5x the compile time).
+
 Measured on 2,400 settling disks (bench/grains_step.py): a work-list (re-solving only the
 contacts next to a change, as MigFlow's queue does) runs at ~5e6 solves/s against 5e7 for
 plain sweeps and saves too few solves; without step 1 every step needs ~180 sweeps, and the
@@ -61,50 +66,6 @@ def _apply_2d(B, i, j, nx, ny, dpn, dpt):
     B[i, 0] -= wi * px
     B[i, 1] -= wi * py
     B[i, 2] -= B[i, 4] * dpt
-
-
-@numba.njit(cache=True)
-def _solve_2d(B, C, k, i, j):
-    """One local solve of contact k; returns the relative velocity change [m/s], measured as
-    |dp| (w_i + w_j) (= |dp| / m, no division). Each row is read once and written once, and
-    the projections are selects, not branches."""
-    nx = C[k, 0]
-    ny = C[k, 1]
-    vix = B[i, 0]
-    viy = B[i, 1]
-    si = B[i, 2]
-    wi = B[i, 3]
-    ki = B[i, 4]
-    vjx = B[j, 0]
-    vjy = B[j, 1]
-    sj = B[j, 2]
-    wj = B[j, 3]
-    kj = B[j, 4]
-    dvx = vjx - vix
-    dvy = vjy - viy
-    un = dvx * nx + dvy * ny
-    ut = dvy * nx - dvx * ny - (si + sj)
-    pn0 = C[k, 6]
-    pt0 = C[k, 7]
-    pn = pn0 - C[k, 3] * (un + C[k, 2])
-    pn = 0.0 if pn < 0.0 else pn
-    lim = C[k, 5] * pn
-    pt = pt0 - C[k, 4] * ut
-    pt = lim if pt > lim else (-lim if pt < -lim else pt)
-    dpn = pn - pn0
-    dpt = pt - pt0
-    C[k, 6] = pn
-    C[k, 7] = pt
-    px = dpn * nx - dpt * ny
-    py = dpn * ny + dpt * nx
-    B[j, 0] = vjx + wj * px
-    B[j, 1] = vjy + wj * py
-    B[j, 2] = sj - kj * dpt
-    B[i, 0] = vix - wi * px
-    B[i, 1] = viy - wi * py
-    B[i, 2] = si - ki * dpt
-    wn = wi + wj
-    return max(abs(dpn) * wn, abs(dpt) * (wn + ki + kj))
 
 
 @numba.njit(cache=True)
@@ -135,54 +96,6 @@ def _apply_3d(B, i, j, n0, n1, n2, dpn, t0, t1, t2):
 
 
 @numba.njit(cache=True)
-def _solve_3d(B, C, k, i, j):
-    """One local solve of contact k; returns the relative velocity change [m/s] (as in 2D,
-    |dp| times the compliance, no division). A contact that does not change (a candidate
-    that stays open: most of them in 3D) returns before any write."""
-    n0 = C[k, 0]
-    n1 = C[k, 1]
-    n2 = C[k, 2]
-    # relative velocity u = v_j - v_i - (s_i + s_j) x n
-    sx = B[i, 3] + B[j, 3]
-    sy = B[i, 4] + B[j, 4]
-    sz = B[i, 5] + B[j, 5]
-    u0 = B[j, 0] - B[i, 0] - (sy * n2 - sz * n1)
-    u1 = B[j, 1] - B[i, 1] - (sz * n0 - sx * n2)
-    u2 = B[j, 2] - B[i, 2] - (sx * n1 - sy * n0)
-    un = u0 * n0 + u1 * n1 + u2 * n2
-    mt = C[k, 5]
-    pn0 = C[k, 7]
-    pn = pn0 - C[k, 4] * (un + C[k, 3])
-    pn = 0.0 if pn < 0.0 else pn
-    q0 = C[k, 8]
-    q1 = C[k, 9]
-    q2 = C[k, 10]
-    p0 = q0 - mt * (u0 - un * n0)
-    p1 = q1 - mt * (u1 - un * n1)
-    p2 = q2 - mt * (u2 - un * n2)
-    lim = C[k, 6] * pn
-    norm2 = p0 * p0 + p1 * p1 + p2 * p2
-    if norm2 > lim * lim:
-        scale = lim / np.sqrt(norm2)
-        p0 *= scale
-        p1 *= scale
-        p2 *= scale
-    dpn = pn - pn0
-    t0 = p0 - q0
-    t1 = p1 - q1
-    t2 = p2 - q2
-    if dpn == 0.0 and t0 == 0.0 and t1 == 0.0 and t2 == 0.0:
-        return 0.0
-    C[k, 7] = pn
-    C[k, 8] = p0
-    C[k, 9] = p1
-    C[k, 10] = p2
-    _apply_3d(B, i, j, n0, n1, n2, dpn, t0, t1, t2)
-    wn = B[i, 6] + B[j, 6]
-    return max(abs(dpn) * wn, np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) * (wn + B[i, 7] + B[j, 7]))
-
-
-@numba.njit(cache=True)
 def warm_start(B, C, ci, cj):
     """Apply the impulses stored in ``C`` (those of the previous step) to the bodies."""
     if C.shape[1] == 8:  # 2D rows
@@ -198,39 +111,146 @@ def warm_start(B, C, ci, cj):
 
 
 @numba.njit(cache=True)
-def full_sweep(B, C, ci, cj, dim):
-    """Solve every contact once in memory order; the largest change [m/s]."""
+def _sweep_2d(B, C, ci, cj, contacts, count):
+    """One local solve of each of ``contacts[:count]`` in that order; the largest change of a
+    contact's relative velocity [m/s], measured as |dp| (w_i + w_j) (= |dp| / m, no
+    division). Each row is read once and written once (not at all when the impulses do not
+    change: an open candidate), the projections are selects."""
     res = 0.0
-    if dim == 2:
-        for k in range(C.shape[0]):
-            du = _solve_2d(B, C, k, ci[k], cj[k])
-            if du > res:
-                res = du
-    else:
-        for k in range(C.shape[0]):
-            du = _solve_3d(B, C, k, ci[k], cj[k])
-            if du > res:
-                res = du
+    for e in range(count):
+        k = contacts[e]
+        i = ci[k]
+        j = cj[k]
+        nx = C[k, 0]
+        ny = C[k, 1]
+        vix = B[i, 0]
+        viy = B[i, 1]
+        si = B[i, 2]
+        wi = B[i, 3]
+        ki = B[i, 4]
+        vjx = B[j, 0]
+        vjy = B[j, 1]
+        sj = B[j, 2]
+        wj = B[j, 3]
+        kj = B[j, 4]
+        dvx = vjx - vix
+        dvy = vjy - viy
+        un = dvx * nx + dvy * ny
+        ut = dvy * nx - dvx * ny - (si + sj)
+        pn0 = C[k, 6]
+        pt0 = C[k, 7]
+        pn = pn0 - C[k, 3] * (un + C[k, 2])
+        pn = 0.0 if pn < 0.0 else pn
+        lim = C[k, 5] * pn
+        pt = pt0 - C[k, 4] * ut
+        pt = lim if pt > lim else (-lim if pt < -lim else pt)
+        dpn = pn - pn0
+        dpt = pt - pt0
+        if dpn == 0.0 and dpt == 0.0:
+            continue
+        C[k, 6] = pn
+        C[k, 7] = pt
+        px = dpn * nx - dpt * ny
+        py = dpn * ny + dpt * nx
+        B[j, 0] = vjx + wj * px
+        B[j, 1] = vjy + wj * py
+        B[j, 2] = sj - kj * dpt
+        B[i, 0] = vix - wi * px
+        B[i, 1] = viy - wi * py
+        B[i, 2] = si - ki * dpt
+        wn = wi + wj
+        du = max(abs(dpn) * wn, abs(dpt) * (wn + ki + kj))
+        if du > res:
+            res = du
+    return res
+
+
+@numba.njit(cache=True)
+def _sweep_3d(B, C, ci, cj, contacts, count):
+    """As ``_sweep_2d`` for spheres (75 % of the settling lattice's candidates stay open)."""
+    res = 0.0
+    for e in range(count):
+        k = contacts[e]
+        i = ci[k]
+        j = cj[k]
+        n0 = C[k, 0]
+        n1 = C[k, 1]
+        n2 = C[k, 2]
+        # relative velocity u = v_j - v_i - (s_i + s_j) x n
+        sx = B[i, 3] + B[j, 3]
+        sy = B[i, 4] + B[j, 4]
+        sz = B[i, 5] + B[j, 5]
+        u0 = B[j, 0] - B[i, 0] - (sy * n2 - sz * n1)
+        u1 = B[j, 1] - B[i, 1] - (sz * n0 - sx * n2)
+        u2 = B[j, 2] - B[i, 2] - (sx * n1 - sy * n0)
+        un = u0 * n0 + u1 * n1 + u2 * n2
+        mt = C[k, 5]
+        pn0 = C[k, 7]
+        pn = pn0 - C[k, 4] * (un + C[k, 3])
+        pn = 0.0 if pn < 0.0 else pn
+        q0 = C[k, 8]
+        q1 = C[k, 9]
+        q2 = C[k, 10]
+        p0 = q0 - mt * (u0 - un * n0)
+        p1 = q1 - mt * (u1 - un * n1)
+        p2 = q2 - mt * (u2 - un * n2)
+        lim = C[k, 6] * pn
+        norm2 = p0 * p0 + p1 * p1 + p2 * p2
+        if norm2 > lim * lim:
+            scale = lim / np.sqrt(norm2)
+            p0 *= scale
+            p1 *= scale
+            p2 *= scale
+        dpn = pn - pn0
+        t0 = p0 - q0
+        t1 = p1 - q1
+        t2 = p2 - q2
+        if dpn == 0.0 and t0 == 0.0 and t1 == 0.0 and t2 == 0.0:
+            continue
+        C[k, 7] = pn
+        C[k, 8] = p0
+        C[k, 9] = p1
+        C[k, 10] = p2
+        px = dpn * n0 + t0
+        py = dpn * n1 + t1
+        pz = dpn * n2 + t2
+        cx = n1 * t2 - n2 * t1  # n x dpt
+        cy = n2 * t0 - n0 * t2
+        cz = n0 * t1 - n1 * t0
+        wj = B[j, 6]
+        kj = B[j, 7]
+        B[j, 0] += wj * px
+        B[j, 1] += wj * py
+        B[j, 2] += wj * pz
+        B[j, 3] -= kj * cx
+        B[j, 4] -= kj * cy
+        B[j, 5] -= kj * cz
+        wi = B[i, 6]
+        ki = B[i, 7]
+        B[i, 0] -= wi * px
+        B[i, 1] -= wi * py
+        B[i, 2] -= wi * pz
+        B[i, 3] -= ki * cx
+        B[i, 4] -= ki * cy
+        B[i, 5] -= ki * cz
+        wn = wi + wj
+        du = max(abs(dpn) * wn, np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) * (wn + ki + kj))
+        if du > res:
+            res = du
     return res
 
 
 @numba.njit(cache=True)
 def _sweep(B, C, ci, cj, dim, contacts, count):
     """Solve ``contacts[:count]`` once in that order; the largest change [m/s]."""
-    res = 0.0
     if dim == 2:
-        for e in range(count):
-            k = contacts[e]
-            du = _solve_2d(B, C, k, ci[k], cj[k])
-            if du > res:
-                res = du
-    else:
-        for e in range(count):
-            k = contacts[e]
-            du = _solve_3d(B, C, k, ci[k], cj[k])
-            if du > res:
-                res = du
-    return res
+        return _sweep_2d(B, C, ci, cj, contacts, count)
+    return _sweep_3d(B, C, ci, cj, contacts, count)
+
+
+def full_sweep(B, C, ci, cj, dim):
+    """Solve every contact once in memory order; the largest change [m/s]."""
+    return _sweep(B, C, ci, cj, dim, np.arange(C.shape[0]), C.shape[0])
 
 
 @numba.njit(cache=True)
@@ -413,6 +433,7 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim):
     col_mn = dim + 1
     col_pn = dim + 4
     ncol = C.shape[1]
+    everything = np.arange(nc)
     active = np.empty(nc, np.int64)
     dv = np.zeros((B.shape[0], 3))
     B_saved = np.empty_like(B)
@@ -423,7 +444,7 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim):
     res = 0.0
     use_cg = True
     while sweeps < max_iter:
-        res = full_sweep(B, C, ci, cj, dim)
+        res = _sweep(B, C, ci, cj, dim, everything, nc)
         sweeps += 1
         solves += nc
         if res < tol or sweeps >= max_iter:

@@ -88,6 +88,7 @@ def deposit(
     max_time: float | None = None,
     settle_speed: float | None = None,
     tolerance: float | None = None,
+    relative_tolerance: float = 0.0,
     damping: float = 1.0,
 ) -> Deposit:
     """Deposit ``config.generation`` grains into the box [lo, hi] (the last axis is vertical,
@@ -97,7 +98,11 @@ def deposit(
     fall through a viscous medium: an implicit drag K = damping / t_fall towards rest, with
     t_fall the free-fall time of the lattice's height (it shortens the creep after impact, it
     does not change the contact law). The Gauss–Seidel ``tolerance`` [m/s] defaults to
-    min(1e-4 r_min / dt, 0.05 g dt)."""
+    min(1e-4 r_min / dt, 0.05 g dt); while the grains move, each step's tolerance is
+    ``relative_tolerance`` times their rms speed of the previous step when that is larger
+    (at most 1e-4 r_min / dt: a step's overlap error stays below 1e-4 r_min), so that the
+    falling, colliding bed is solved to a relative accuracy and the settling one to
+    ``tolerance`` (0 turns this off)."""
     gen = config.generation
     lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
     dim = lo.size
@@ -126,7 +131,11 @@ def deposit(
     t, steps, speed, settled = 0.0, 0, np.inf, False
     # a viscous medium (implicit drag towards rest) ends the post-impact creep sooner
     drag = np.full(radii.size, damping / t_fall)
+    ceiling = max(tolerance, 1e-4 * rmin / dt)
     while t < max_time:
+        if relative_tolerance > 0.0:
+            rms = np.sqrt(np.mean(np.sum(state.v**2, axis=1)))
+            solver.tolerance = min(ceiling, max(tolerance, relative_tolerance * rms))
         solver.step(dt, drag_coefficient=drag)
         t += dt
         steps += 1

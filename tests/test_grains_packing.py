@@ -72,13 +72,34 @@ def test_small_deposit_is_reproducible_without_overlap():
     assert not np.array_equal(a.state.x, c.state.x)
 
 
+def test_relative_tolerance_deposit_settles_without_overlap():
+    """A tolerance relative to the grains' speed changes the run (another packing) but not
+    its outcome: settled, no cap hit, no interpenetration, a packing fraction alike."""
+    cfg, lo, hi = bidisperse(120, 2)
+    a = deposit(cfg, lo, hi)
+    b = deposit(cfg, lo, hi, relative_tolerance=0.1)
+    assert not np.array_equal(a.state.x, b.state.x)
+    assert b.settled and b.cap_hits == 0
+    assert min_gap_over_r(b.state, lo, hi) > -1e-3
+    assert abs(b.packing_fraction - a.packing_fraction) < 0.05 or np.isnan(a.packing_fraction)
+
+
 @pytest.mark.slow
 def test_5000_disks_deposit_without_interpenetration():
+    """The falling, colliding bed solved to 10 % of its rms speed (at most 1e-4 r_min / dt:
+    a step's overlap error stays below 1e-4 r_min), the settling one to the default
+    tolerance; with the default tolerance all along (5e-5 m/s against speeds of 0.6 m/s) the
+    collapse of the 91-layer lattice needs up to the 5,000-sweep cap per step (> 25 min)."""
     cfg, lo, hi = bidisperse(5000, 2)
-    d = deposit(cfg, lo, hi)
-    print(f"2D: settled={d.settled} after {d.time:.3f} s, {d.steps} steps, cap hits {d.cap_hits}")
+    d = deposit(cfg, lo, hi, relative_tolerance=0.1)
+    gap = min_gap_over_r(d.state, lo, hi)
+    print(
+        f"2D: settled={d.settled} after {d.time:.3f} s, {d.steps} steps, cap hits "
+        f"{d.cap_hits}, packing fraction {d.packing_fraction:.4f}, smallest gap {gap:.3g} r"
+    )
     assert d.state.n == 5000
-    assert min_gap_over_r(d.state, lo, hi) > -1e-3
+    assert d.settled and d.cap_hits == 0
+    assert gap > -1e-3
 
 
 @pytest.mark.slow

@@ -123,10 +123,11 @@ def sweep_rate(solver, sweeps=20, trials=5):
 
 
 def step_profile(a):
-    """Where the contact time of the timed steps goes: per-step percentiles [s], and the
-    steps grouped by what they needed (one sweep; sweeps only; a CG normal correction), with
-    their count, share of the total contact time, mean sweeps and CG iterations."""
-    t = a[:, 1] + a[:, 6]
+    """Where the contact CPU time (detection and Gauss–Seidel) of the timed steps goes:
+    per-step percentiles [s], and the steps grouped by what they needed (one sweep; sweeps
+    only; a CG normal correction), with their count, share of the total contact time, mean
+    sweeps and CG iterations."""
+    t = a[:, 11]
     sweeps, cg = a[:, 2], a[:, 10]
     groups = {
         "one_sweep": sweeps == 1,
@@ -134,15 +135,15 @@ def step_profile(a):
         "with_cg": cg > 0,
     }
     out = {
-        "contact_time_percentiles_s": {
+        "contact_cpu_time_percentiles_s": {
             str(p): float(np.percentile(t, p)) for p in (10, 25, 50, 75, 90, 99, 100)
         }
     }
     for name, mask in groups.items():
         out[name] = {
             "steps": int(mask.sum()),
-            "share_of_contact_time": float(t[mask].sum() / t.sum()),
-            "mean_contact_time_s": float(t[mask].mean()) if mask.any() else 0.0,
+            "share_of_contact_cpu_time": float(t[mask].sum() / t.sum()),
+            "mean_contact_cpu_time_s": float(t[mask].mean()) if mask.any() else 0.0,
             "mean_sweeps": float(sweeps[mask].mean()) if mask.any() else 0.0,
             "mean_cg_iterations": float(cg[mask].mean()) if mask.any() else 0.0,
         }

@@ -10,7 +10,8 @@ Two scenes shaped like MigFlow 1.4's examples (REFERENCES.md, "MigFlow 1.4 timin
   the bottom except a 1.3 cm nozzle (a wall here), dt = 1 ms.
 
     python bench/coupled_step.py [--quick] [--steps N] [--scenes depot,bubbling_bed]
-                                 [--migflow PYTHON]
+                                 [--migflow PYTHON] [--linear mumps|lagged_lu|fieldsplit]
+                                 [--chord] [--newton converged|single] [--out FILE.json]
 
 writes bench/results/coupled_step.json: per scene the mean ms per step of each timer over the
 timed steps (after untimed warm-up steps that include the numba and form compilation), the
@@ -179,8 +180,18 @@ def main(argv=None):
     p.add_argument("--migflow", default=None, help="python of MigFlow's venv (live depot run)")
     p.add_argument("--linear", default="mumps", choices=["mumps", "lagged_lu", "fieldsplit"])
     p.add_argument("--chord", action="store_true", help="reuse_factorisation (chord Newton)")
+    p.add_argument(
+        "--newton",
+        default="converged",
+        choices=["converged", "single"],
+        help="solver.newton: converged Newton or one iteration per step (MigFlow's)",
+    )
+    p.add_argument("--out", default=None, help=f"JSON file (default {RESULTS})")
     args = p.parse_args(argv)
-    SOLVER["config"] = SolverConfig(linear=args.linear, reuse_factorisation=args.chord)
+    SOLVER["config"] = SolverConfig(
+        linear=args.linear, reuse_factorisation=args.chord, newton=args.newton
+    )
+    out = Path(args.out) if args.out else RESULTS
     names = args.scenes.split(",") if args.scenes else (["depot"] if args.quick else list(SCENES))
     steps = args.steps or (5 if args.quick else 30)
     comm = MPI.COMM_WORLD
@@ -189,7 +200,11 @@ def main(argv=None):
         "machine": platform.processor() or platform.machine(),
         "ranks": comm.size,
         "note": "contended 2-core machine unless rerun on a quiet one; ms per coupled step",
-        "fluid_solver": {"linear": args.linear, "reuse_factorisation": args.chord},
+        "fluid_solver": {
+            "linear": args.linear,
+            "reuse_factorisation": args.chord,
+            "newton": args.newton,
+        },
         "scenes": {},
     }
     for name in names:
@@ -206,9 +221,9 @@ def main(argv=None):
         results["scenes"]["depot"]["migflow_live"] = live
         print("migflow depot (same run)", json.dumps(live), flush=True)
     if comm.rank == 0:
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(json.dumps(results, indent=2) + "\n")
-        print(f"wrote {RESULTS}")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {out}")
 
 
 if __name__ == "__main__":

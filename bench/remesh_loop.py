@@ -40,8 +40,8 @@ from coupling.coupled import CoupledSimulation
 
 COMM = MPI.COMM_WORLD
 DEMO = Path(__file__).resolve().parents[1] / "demos" / "air_injection.py"
-#: the plume of the quick scene is about one 2 mm cell wide and has no a = 0.5 contour for
-#: long: the level 0.9 refines along its edge as well
+#: the plume of the quick scene is one or two 2 mm cells wide: the level 0.9 refines along its
+#: diffuse edge as well as along a = 0.5 (the last variant: a = 0.5 alone)
 ADAPT = ("adapt.at_start=true", "adapt.band_width=1e-3", "adapt.levels=[0.5, 0.9]")
 VARIANTS = {
     "uniform_2mm": (),

@@ -359,9 +359,12 @@ def main(argv=None):
                 case["contact_cpu_time_ratio_sparge_over_migflow"] = (
                     case["sparge"]["cpu_time_contacts_per_step_s"] / mf
                 )
+                mf_median = case["migflow"]["median_time_contacts_solve_per_step_s"]
+                # MigFlow's timer reads ~1e-311 on some steps of the 100,000-disk case
                 case["median_contact_cpu_time_ratio_sparge_over_migflow"] = (
-                    case["sparge"]["median_cpu_time_contacts_per_step_s"]
-                    / case["migflow"]["median_time_contacts_solve_per_step_s"]
+                    case["sparge"]["median_cpu_time_contacts_per_step_s"] / mf_median
+                    if mf_median > 1e-9
+                    else None
                 )
                 case["step_cpu_time_ratio_sparge_over_migflow"] = (
                     case["sparge"]["cpu_time_per_step_s"] / case["migflow"]["cpu_time_per_step_s"]

@@ -276,6 +276,32 @@ def _gather_normals(B, C, ci, cj, active, count, dim):
 
 
 @numba.njit(cache=True)
+def _normal_delassus_2d(ai, aj, nrm, w, d, dv, q):
+    """``_normal_delassus`` for disks: the two in-plane components only (the same bits)."""
+    count = ai.shape[0]
+    for e in range(count):
+        dv[ai[e], 0] = 0.0
+        dv[ai[e], 1] = 0.0
+        dv[aj[e], 0] = 0.0
+        dv[aj[e], 1] = 0.0
+    for e in range(count):
+        i = ai[e]
+        j = aj[e]
+        p0 = d[e] * nrm[e, 0]
+        p1 = d[e] * nrm[e, 1]
+        wi = w[e, 0]
+        wj = w[e, 1]
+        dv[j, 0] += wj * p0
+        dv[j, 1] += wj * p1
+        dv[i, 0] -= wi * p0
+        dv[i, 1] -= wi * p1
+    for e in range(count):
+        i = ai[e]
+        j = aj[e]
+        q[e] = (dv[j, 0] - dv[i, 0]) * nrm[e, 0] + (dv[j, 1] - dv[i, 1]) * nrm[e, 1]
+
+
+@numba.njit(cache=True)
 def _normal_delassus(ai, aj, nrm, w, d, dv, q):
     """q = W d: the normal relative velocities that normal impulses ``d`` give (normals pass
     through the centres, so no spin); ``dv`` (bodies, 3) is scratch."""
@@ -367,7 +393,10 @@ def _normal_correction(B, C, ci, cj, active, count, tol, dim, dv):
     best = r0
     x_best = np.zeros(count)
     while it < max_cg and r0 >= tol:
-        _normal_delassus(ai, aj, nrm, w, d, dv, q)
+        if dim == 2:
+            _normal_delassus_2d(ai, aj, nrm, w, d, dv, q)
+        else:
+            _normal_delassus(ai, aj, nrm, w, d, dv, q)
         dq = 0.0
         for e in range(count):
             dq += d[e] * q[e]

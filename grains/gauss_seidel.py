@@ -115,12 +115,13 @@ def _sweep_2d(B, C, ci, cj, contacts, count):
     """One local solve of each of ``contacts[:count]`` in that order; the largest change of a
     contact's relative velocity [m/s], measured as |dp| (w_i + w_j) (= |dp| / m, no
     division). Each row is read once and written once (not at all when the impulses do not
-    change: an open candidate), the projections are selects."""
+    change: an open candidate), the projections are selects. The indices are unsigned, so
+    numba emits no negative-index wraparound on the body reads (the same bits)."""
     res = 0.0
     for e in range(count):
-        k = contacts[e]
-        i = ci[k]
-        j = cj[k]
+        k = np.uint64(contacts[e])
+        i = np.uint64(ci[k])
+        j = np.uint64(cj[k])
         nx = C[k, 0]
         ny = C[k, 1]
         vix = B[i, 0]

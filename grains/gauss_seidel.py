@@ -68,7 +68,7 @@ def _apply_2d(B, i, j, nx, ny, dpn, dpt):
     B[i, 2] -= B[i, 4] * dpt
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _apply_3d(B, i, j, n0, n1, n2, dpn, t0, t1, t2):
     px = dpn * n0 + t0
     py = dpn * n1 + t1
@@ -221,28 +221,11 @@ def _sweep_3d(B, C, ci, cj, contacts, count):
         C[k, 8] = p0
         C[k, 9] = p1
         C[k, 10] = p2
-        px = dpn * n0 + t0
-        py = dpn * n1 + t1
-        pz = dpn * n2 + t2
-        cx = n1 * t2 - n2 * t1  # n x dpt
-        cy = n2 * t0 - n0 * t2
-        cz = n0 * t1 - n1 * t0
-        wj = B[j, 6]
-        kj = B[j, 7]
-        B[j, 0] += wj * px
-        B[j, 1] += wj * py
-        B[j, 2] += wj * pz
-        B[j, 3] -= kj * cx
-        B[j, 4] -= kj * cy
-        B[j, 5] -= kj * cz
+        _apply_3d(B, i, j, n0, n1, n2, dpn, t0, t1, t2)
         wi = B[i, 6]
+        wj = B[j, 6]
         ki = B[i, 7]
-        B[i, 0] -= wi * px
-        B[i, 1] -= wi * py
-        B[i, 2] -= wi * pz
-        B[i, 3] -= ki * cx
-        B[i, 4] -= ki * cy
-        B[i, 5] -= ki * cz
+        kj = B[j, 7]
         wn = wi + wj
         du = max(abs(dpn) * wn, np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) * (wn + ki + kj))
         if du > res:

@@ -1,28 +1,15 @@
 """The air-injection demo: scene checks before any work, and the quick run (serial and 2 ranks)."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from demo_scripts import load_demo
 
 from coupling.cli import make_scene
 from coupling.config_io import SceneError
 
-DEMO = Path(__file__).resolve().parents[1] / "demos" / "air_injection.py"
-
-
-def _demo():
-    spec = importlib.util.spec_from_file_location("air_injection_demo", DEMO)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-demo = _demo()
+demo = load_demo("air_injection")
 
 
 def scene(*sets, quick=True):

@@ -15,30 +15,18 @@ a few steps and the bed rises at about Q / W (measured: steps 7 to 16 between 6.
 """
 
 import dataclasses
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from demo_scripts import load_demo
 from mpi4py import MPI
 
 from coupling.coupled import CoupledSimulation
 
-DEMO = Path(__file__).resolve().parents[1] / "demos" / "air_injection.py"
-
-
-def _demo():
-    spec = importlib.util.spec_from_file_location("air_injection_demo_dense", DEMO)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
 
 def lifted_bed(steps: int = 16, **coupling) -> tuple[np.ndarray, float]:
     """The grains' mean vertical velocity after each step (m/s), and Q / W (m/s)."""
-    demo = _demo()
+    demo = load_demo("air_injection")
     case = demo.Case(width=0.006, bed_height=0.004, t_end=steps * 1e-3)
     scene = demo.build_scene(case, quick=False)
     scene = dataclasses.replace(scene, coupling=dataclasses.replace(scene.coupling, **coupling))

@@ -1,24 +1,11 @@
 """The fluidized-bed demo at its quick size: the pressure drop levels off at the bed's weight."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
-
-DEMO = Path(__file__).resolve().parents[1] / "demos" / "fluidized_bed.py"
-
-
-def _demo():
-    spec = importlib.util.spec_from_file_location("fluidized_bed_demo", DEMO)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+from demo_scripts import load_demo
 
 
 def test_pressure_drop_rises_then_levels_at_the_bed_weight(mpi_tmp_path):
-    demo = _demo()
+    demo = load_demo("fluidized_bed")
     from coupling.cli import demo_main
 
     summary = demo_main(

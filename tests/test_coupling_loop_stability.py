@@ -9,6 +9,7 @@ slip; 50 % margin for transients and contacts), checked at every step.
 
 import numpy as np
 import pytest
+from demo_scripts import load_demo
 from mpi4py import MPI
 
 import meshes
@@ -128,19 +129,6 @@ def test_grains_larger_than_the_cells_are_refused():
         CoupledSimulation(scene, grains=state).initialise()
 
 
-def _air_injection_demo():
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "demos" / "air_injection.py"
-    spec = importlib.util.spec_from_file_location("air_injection_demo_stability", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.mark.parametrize(
     "coupling",
     [(), ("coupling.exact_exchange=true", "coupling.debt_delivery=0.2")],
@@ -157,7 +145,7 @@ def test_dense_bed_at_rest_stays_at_rest(coupling):
     The exchange stays balanced to round-off."""
     from coupling.cli import make_scene
 
-    demo = _air_injection_demo()
+    demo = load_demo("air_injection")
     sets = ("case.flow_rate=1e-9", "time.t_end=0.1", *coupling)
     scene = make_scene(demo.Case, demo.build_scene, quick=True, sets=sets)
     case = scene.case

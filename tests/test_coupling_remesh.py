@@ -3,12 +3,9 @@ few steps keeps integral(a phi) and the grain state, stays finite and bounded, w
 fields file per mesh, and a checkpoint written after a remesh restores and goes on; cells below
 the allowed multiple of the grain diameter are refused before any work."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from demo_scripts import load_demo
 from mpi4py import MPI
 
 from coupling.cli import make_scene
@@ -17,21 +14,12 @@ from coupling.coupled import CHECKPOINT_NAME, CoupledSimulation
 from coupling.outputs import Run
 from coupling.scene import TimeConfig
 
-DEMO = Path(__file__).resolve().parents[1] / "demos" / "air_injection.py"
 #: remesh every 2 steps along a 1 mm band at 0.7 mm cells (the quick grains' largest diameter
 #: is 0.33 mm: the default multiple 2 allows 0.66 mm)
 ADAPT = ("adapt.every=2", "adapt.min_cell_size=7e-4", "adapt.band_width=1e-3")
 
 
-def _demo():
-    spec = importlib.util.spec_from_file_location("air_injection_remesh", DEMO)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-demo = _demo()
+demo = load_demo("air_injection")
 
 
 def scene(*sets):

@@ -4,24 +4,14 @@ Under ``mpiexec -n 2`` the demo runs on the 2 ranks (COMM_WORLD) and again on ea
 (COMM_SELF); the summaries must agree to the round-off of the two linear solves.
 """
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from demo_scripts import load_demo
 from mpi4py import MPI
 
 from coupling.cli import demo_main, make_scene
 from coupling.outputs import Run
-
-DEMOS = Path(__file__).resolve().parents[1] / "demos"
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"demo_{name}", DEMOS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _run(demo, comm, out, sets):
@@ -32,7 +22,7 @@ def _run(demo, comm, out, sets):
 
 @pytest.mark.mpi
 def test_settling_demo_serial_and_parallel_agree(mpi_tmp_path):
-    demo = _load("settling")
+    demo = load_demo("settling")
     # grains.h5 is not needed to compare the summaries
     sets = ["case.count=3", "case.solid_fraction=0.02", "output.grains=false"]
     world = _run(demo, MPI.COMM_WORLD, mpi_tmp_path / "world", sets)
@@ -43,7 +33,7 @@ def test_settling_demo_serial_and_parallel_agree(mpi_tmp_path):
 
 
 def test_settling_demo_command_line_one_grain(tmp_path):
-    demo = _load("settling")
+    demo = load_demo("settling")
     argv = ["--quick", "--out", str(tmp_path / "out"), "--set", "case.count=1"]
     argv += ["--set", "output.grains=false"]
     demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv)

@@ -77,6 +77,18 @@ def sweeps(quick: bool):
     return settling, bed
 
 
+def run_sweep(label, run, case, knobs, comm):
+    """One run per value of each knob, the others at the case's dt and cell size."""
+    rows = []
+    for knob, values in knobs.items():
+        for value in values:
+            row = run(**({"dt": case["dt"], "cell": case["cell"]} | {knob: value})) | {"knob": knob}
+            rows.append(row)
+            if comm.rank == 0:
+                print(f"{label} {knob}={value:g}: error {row['error']:.2e}, {row['wall_s']:.2f} s")
+    return rows
+
+
 def pareto(runs):
     """Marks each run ``pareto``: no other run is both faster and more accurate."""
     for r in runs:
@@ -116,22 +128,10 @@ def main():
     args = parser.parse_args()
     comm = MPI.COMM_WORLD
     settling_sweep, bed_sweep = sweeps(args.quick)
-    s, b = SETTLING, BED
-    runs = {"one_grain_settling": [], "packed_bed_ergun": []}
-    for knob, values in settling_sweep.items():
-        for value in values:
-            kw = {"dt": s["dt"], "cell": s["cell"]} | {knob: value}
-            row = settling_run(**kw) | {"knob": knob}
-            runs["one_grain_settling"].append(row)
-            if comm.rank == 0:
-                print(f"settling {knob}={value:g}: error {row['error']:.2e}, {row['wall_s']:.2f} s")
-    for knob, values in bed_sweep.items():
-        for value in values:
-            kw = {"dt": b["dt"], "cell": b["cell"]} | {knob: value}
-            row = bed_run(**kw) | {"knob": knob}
-            runs["packed_bed_ergun"].append(row)
-            if comm.rank == 0:
-                print(f"bed {knob}={value:g}: error {row['error']:.2e}, {row['wall_s']:.2f} s")
+    runs = {
+        "one_grain_settling": run_sweep("settling", settling_run, SETTLING, settling_sweep, comm),
+        "packed_bed_ergun": run_sweep("bed", bed_run, BED, bed_sweep, comm),
+    }
     result = {
         "machine": platform.node(),
         "ranks": comm.size,

@@ -34,6 +34,7 @@ except ImportError:
     pass
 import numpy as np
 from mpi4py import MPI
+from remesh import band_area as area_where  # bench/remesh.py: {lo < a < hi}, m^2
 
 from coupling.cli import make_scene
 from coupling.coupled import CoupledSimulation
@@ -74,18 +75,6 @@ def _triangles(a):
     owned = mesh.topology.index_map(2).size_local
     x = mesh.geometry.x[mesh.geometry.dofmaps[0][:owned], :2]
     return x, a.x.array[V.dofmap.list[:owned]]
-
-
-def area_where(a, lo: float, hi: float) -> float:
-    """Area of {lo < a < hi}, m^2 (231 lattice points per triangle: exact to the lattice)."""
-    x, vals = _triangles(a)
-    e1, e2 = x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]
-    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-    n = 20
-    lam = np.array([(i, j, n - i - j) for i in range(n + 1) for j in range(n + 1 - i)]) / n
-    samples = vals @ lam.T
-    fraction = ((samples > lo) & (samples < hi)).mean(axis=1)
-    return COMM.allreduce(float(np.sum(fraction * area)), op=MPI.SUM)
 
 
 def gas_in_cells(a) -> float:

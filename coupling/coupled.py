@@ -59,7 +59,7 @@ from typing import Literal
 import numpy as np
 from mpi4py import MPI
 
-from coupling.drag import DRAG_LAWS, DragParameters, grain_forces
+from coupling.drag import DRAG_LAWS, DragParameters, grain_forces, implicit_velocity
 from coupling.timing import Timers
 
 log = logging.getLogger("sparge")
@@ -620,10 +620,8 @@ class CoupledSimulation:
         """The velocity a grain of velocity v would reach in a sub-step h without contacts,
         m/s."""
         st = self.state
-        g = np.asarray(self.scene.gravity, dtype=np.float64)
-        v_free = (v + h * (g + force / st.m[:, None] + rate[:, None] * u)) / (
-            1.0 + h * rate[:, None]
-        )
+        weight = st.m[:, None] * np.asarray(self.scene.gravity, dtype=np.float64)
+        v_free = implicit_velocity(v, h, force + weight, st.m, rate, u)
         if st.fixed is not None:
             v_free[st.fixed] = st.v[st.fixed]
         return v_free

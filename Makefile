@@ -44,7 +44,7 @@ bench: $(VENV)/.sparge-installed
 # the coupled step against MigFlow 1.4 (about 6 min; bench/results/coupled_step_single_best.json)
 bench-coupled: $(VENV)/.sparge-installed
 	$(PY) bench/coupled_step.py --newton single --linear depot=lagged_petsc_lu,bubbling_bed=lagged_lu \
-		--ksp-rtol 1e-5 --rounds 3 --out bench/results/coupled_step_single_best.json
+		--ksp-rtol 1e-3 --rounds 3 --out bench/results/coupled_step_single_best.json
 
 fresh-clone-check:
 	bash scripts/fresh_clone_check.sh

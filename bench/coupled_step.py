@@ -337,7 +337,7 @@ def main(argv=None):
         "--ksp-rtol",
         type=float,
         default=1e-8,
-        help="solver.ksp_rtol of the lagged LU's FGMRES (1e-5 with --newton single: "
+        help="solver.ksp_rtol of the lagged LU's FGMRES (1e-3 with --newton single: "
         "bench/single_newton_tolerance.py)",
     )
     p.add_argument("--out", default=None, help=f"JSON file (default {RESULTS})")

@@ -10,7 +10,8 @@ fluid state U (relative 2-norm), the grain positions (max, in grain radii) and t
 velocities (relative 2-norm) against the reference and against the exact single step.
 
     python bench/single_newton_tolerance.py [--steps N] [--scenes bubbling_bed,depot]
-                                            [--rtols 1e-8,1e-6,1e-5,1e-4] [--out FILE.json]
+                                            [--rtols 1e-8,1e-6,1e-5,1e-4,1e-3,1e-2]
+                                            [--out FILE.json]
 
 Writes bench/results/single_newton_tolerance.json (with the load averages: the CPU times of a
 shared machine are comparable within one run only).
@@ -68,7 +69,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=30)
     p.add_argument("--scenes", default="bubbling_bed,depot")
-    p.add_argument("--rtols", default="1e-8,1e-6,1e-5,1e-4")
+    p.add_argument("--rtols", default="1e-8,1e-6,1e-5,1e-4,1e-3,1e-2")
     p.add_argument("--out", default=str(RESULTS))
     args = p.parse_args(argv)
     if MPI.COMM_WORLD.size > 1:

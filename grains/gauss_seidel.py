@@ -115,7 +115,9 @@ def _sweep_2d(B, C, ci, cj, contacts, count):
     """One local solve of each of ``contacts[:count]`` in that order; the largest change of a
     contact's relative velocity [m/s], measured as |dp| (w_i + w_j) (= |dp| / m, no
     division). Each row is read once and written once (not at all when the impulses do not
-    change: an open candidate), the projections are selects. The indices are unsigned, so
+    change: an open candidate), the projections are selects (the friction clamp as two
+    one-sided selects: as one nested conditional LLVM made it two data-dependent branches;
+    the same bits, 3 % off the depot's Gauss-Seidel time). The indices are unsigned, so
     numba emits no negative-index wraparound on the body reads (the same bits)."""
     res = 0.0
     for e in range(count):
@@ -144,7 +146,8 @@ def _sweep_2d(B, C, ci, cj, contacts, count):
         pn = 0.0 if pn < 0.0 else pn
         lim = C[k, 5] * pn
         pt = pt0 - C[k, 4] * ut
-        pt = lim if pt > lim else (-lim if pt < -lim else pt)
+        pt = lim if pt > lim else pt
+        pt = -lim if pt < -lim else pt
         dpn = pn - pn0
         dpt = pt - pt0
         if dpn == 0.0 and dpt == 0.0:
@@ -419,7 +422,11 @@ def _normal_correction_2d(B, C, ci, cj, active, count, tol, dv):
     masses and m_n gathered once into flat arrays; the Delassus product's gather fused with
     d.q, the x, r update with the next r.z (the same sums in the same order). The depot of
     bench/coupled_step.py, 162 corrections of about 4,200 contacts over 30 steps: 37-40 ->
-    25-30 us per CG iteration."""
+    25-30 us per CG iteration. Three passes per iteration instead of five and a copy: the
+    new direction d is scattered into dv as it is formed, dv is cleared in the x, r pass
+    (after the q pass read it), and the best iterate is saved lazily, x_best[e] = x[e] just
+    before x changes when x was the best (the same sums in the same order; the depot's
+    corrections 24.5 -> 22.5 us per CG iteration, 0.91x)."""
     ai = np.empty(count, np.uint64)
     aj = np.empty(count, np.uint64)
     n0 = np.empty(count)
@@ -460,7 +467,8 @@ def _normal_correction_2d(B, C, ci, cj, active, count, tol, dv):
     it = 0
     best = r0
     x_best = np.zeros(count)
-    while it < max_cg and r0 >= tol:
+    x_is_best = True  # x (not x_best) holds the best iterate; x_best is saved lazily
+    if it < max_cg and r0 >= tol:
         for e in range(count):
             i = ai[e]
             j = aj[e]
@@ -479,6 +487,7 @@ def _normal_correction_2d(B, C, ci, cj, active, count, tol, dv):
             dv[j, 1] += a * p1
             dv[i, 0] -= b * p0
             dv[i, 1] -= b * p1
+    while it < max_cg and r0 >= tol:
         dq = 0.0
         for e in range(count):
             i = ai[e]
@@ -491,23 +500,46 @@ def _normal_correction_2d(B, C, ci, cj, active, count, tol, dv):
         a = rz / dq
         rmax = 0.0
         rz_new = 0.0
+        save = x_is_best
         for e in range(count):
-            x[e] += a * d[e]
+            xe = x[e]
+            if save:
+                x_best[e] = xe
+            x[e] = xe + a * d[e]
             re = r[e] - a * q[e]
             r[e] = re
             rmax = max(rmax, abs(re))
             rz_new += re * (m[e] * re)
+            i = ai[e]
+            j = aj[e]
+            dv[i, 0] = 0.0
+            dv[i, 1] = 0.0
+            dv[j, 0] = 0.0
+            dv[j, 1] = 0.0
         it += 1
-        if rmax < best:
+        x_is_best = rmax < best
+        if x_is_best:
             best = rmax
-            x_best[:] = x
         # as in _normal_correction_3d: stop where CG runs off, keep the best iterate
         if rmax < tol or not rmax < 1e2 * best:
             break
         beta = rz_new / rz
         rz = rz_new
         for e in range(count):
-            d[e] = m[e] * r[e] + beta * d[e]
+            de = m[e] * r[e] + beta * d[e]
+            d[e] = de
+            i = ai[e]
+            j = aj[e]
+            p0 = de * n0[e]
+            p1 = de * n1[e]
+            a = wj[e]
+            b = wi[e]
+            dv[j, 0] += a * p0
+            dv[j, 1] += a * p1
+            dv[i, 0] -= b * p0
+            dv[i, 1] -= b * p1
+    if x_is_best:
+        x_best = x
     if not best < r0:
         return it
     for e in range(count):

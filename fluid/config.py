@@ -219,6 +219,13 @@ class SolverConfig:
             (bench/single_newton_tolerance.py).
         lagged_lu_max_its: with ``"lagged_lu"``, the mean FGMRES iterations per Newton
             iteration above which the LU is refactorised at the next step.
+        lagged_lu_ilu: with ``"lagged_lu"``, each solve with the lagged LU is followed by one
+            correction with an ILU(0) of the current Jacobian (rebuilt with it; per rank in
+            parallel). The Jacobian drifts from the factorised one mostly in the rows of the
+            nodes that grains crossed, a local change that the ILU removes and the LU alone
+            leaves to FGMRES: on the bubbling bed of bench/coupled_step.py (``ksp_rtol`` 1e-3,
+            30 steps) 81-91 FGMRES iterations and 1-2 factorisations against 137 and 4, the
+            fluid's time down by a fifth (fluid/README.md).
         reuse_factorisation: keep the Jacobian of the first Newton iteration of a step
             (``snes_lag_jacobian -2`` style) for the later iterations.
         newton: ``"converged"`` (Newton to ``rtol``/``atol``, the default) or ``"single"``:
@@ -238,6 +245,7 @@ class SolverConfig:
     max_it: int = 20
     ksp_rtol: float = 1e-8
     lagged_lu_max_its: int = 8
+    lagged_lu_ilu: bool = True
     reuse_factorisation: bool = False
     newton: Literal["converged", "single"] = "converged"
     petsc_options: dict[str, str] = field(default_factory=dict)
@@ -253,6 +261,8 @@ class SolverConfig:
             raise ValueError(
                 f"lagged_lu_max_its: must be an integer >= 1 (got {self.lagged_lu_max_its!r})"
             )
+        if not isinstance(self.lagged_lu_ilu, bool):
+            raise ValueError(f"lagged_lu_ilu: must be True or False (got {self.lagged_lu_ilu!r})")
         for name in ("rtol", "atol", "ksp_rtol"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 <= value < 1):
@@ -275,6 +285,7 @@ class SolverConfig:
                 self.max_it,
                 self.ksp_rtol,
                 self.lagged_lu_max_its,
+                self.lagged_lu_ilu,
                 self.reuse_factorisation,
                 self.newton,
                 tuple(sorted(self.petsc_options.items())),

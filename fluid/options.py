@@ -61,6 +61,8 @@ def default_options(cfg: SolverConfig) -> dict[str, str]:
             "ksp_gmres_restart": "200",
             "lu_ksp_type": "preonly",
         } | {"lu_" + key: value for key, value in lu.items()}
+        if cfg.lagged_lu_ilu:  # a singular 3x3 (node) pivot block is shifted, not fatal
+            opts["ilu_sub_pc_factor_shift_type"] = "inblocks"
     else:
         opts |= {
             "ksp_type": "fgmres",

@@ -107,7 +107,8 @@ def _state_spaces(mesh, two_fluids: bool):
 
 class LaggedFactorisation:
     """The preconditioner of ``linear = "lagged_lu"``: a MUMPS LU of a copy of the Jacobian,
-    kept over Newton iterations and time steps (a petsc4py ``python`` PC context).
+    kept over Newton iterations and time steps, each solve with it followed (``ilu``) by one
+    correction with an ILU(0) of the current Jacobian (a petsc4py ``python`` PC context).
 
     The copy is refreshed and refactorised at the next Newton iteration when requested: at the
     start, after a step whose FGMRES needed more than ``lagged_lu_max_its`` iterations per Newton
@@ -117,16 +118,23 @@ class LaggedFactorisation:
     bubbling bed of bench/coupled_step.py with ``scheme = "bdf2"``, one Newton iteration per step
     and ``ksp_rtol = 1e-5``: 73 FGMRES iterations and 3 factorisations over 12 steps, against
     114 and 2 without this rule (64 iterations at the second step). ``fresh`` tells whether
-    the current attempt has refactorised; ``factorisations`` counts them. The inner solver's
-    options have the prefix ``fluid_lu_``.
+    the current attempt has refactorised; ``factorisations`` counts them.
+
+    One application is y = L^-1 b, then y += M^-1 (b - J y), with L the lagged LU, J the current
+    Jacobian and M its ILU(0) (PETSc's ``bjacobi``: one block per rank), refreshed whenever J
+    is: the LU carries the global coupling, which changes slowly, and the ILU the local drift of
+    J since the factorisation, in the rows of the nodes that grains crossed (SolverConfig).
+    Options prefixes: ``fluid_lu_`` (the LU), ``fluid_ilu_`` (the correction).
     """
 
     RATE_CHANGE = 0.1
 
-    def __init__(self, comm, max_its: int):
+    def __init__(self, comm, max_its: int, ilu: bool = False):
         self.max_its = max_its
         self.ksp = PETSc.KSP().create(comm)
         self.ksp.setOptionsPrefix("fluid_lu_")
+        self.ilu = ilu
+        self.correction = None
         self.matrix = None
         self.requested, self.fresh, self.factorisations = True, False, 0
         self.rate = None  # the time-derivative coefficient of the factorised Jacobian (1/s)
@@ -142,9 +150,18 @@ class LaggedFactorisation:
             self.requested = True
 
     def setUp(self, pc) -> None:  # noqa: N802 (petsc4py's name)
+        operator, _ = pc.getOperators()
+        if self.ilu:
+            if self.correction is None:
+                self.correction = PETSc.PC().create(operator.getComm())
+                self.correction.setOptionsPrefix("fluid_ilu_")
+                self.correction.setType(PETSc.PC.Type.BJACOBI)
+                self.correction.setOperators(operator)
+                self.correction.setFromOptions()
+                self._residual, self._update = operator.createVecs()
+            self.correction.setUp()  # a new ILU when J changed since the last one
         if not self.requested:
             return
-        operator, _ = pc.getOperators()
         if self.matrix is None:
             self.matrix = operator.duplicate(copy=True)
             self.ksp.setOperators(self.matrix)
@@ -159,6 +176,14 @@ class LaggedFactorisation:
 
     def apply(self, pc, x, y) -> None:
         self.ksp.solve(x, y)
+        if self.correction is None:
+            return
+        operator, _ = pc.getOperators()
+        r, d = self._residual, self._update
+        operator.mult(y, r)
+        r.aypx(-1.0, x)  # r = x - J y
+        self.correction.apply(r, d)
+        y.axpy(1.0, d)
 
     def after_solve(self, newton_its: int, linear_its: int) -> None:
         if linear_its > self.max_its * max(newton_its, 1):
@@ -388,7 +413,9 @@ class FluidSolver:
         self.snes.setJacobian(callbacks.jacobian, self.jacobian_matrix, None)
         self.factorisation = None
         if cfg.linear == "lagged_lu":
-            self.factorisation = LaggedFactorisation(self.comm, cfg.lagged_lu_max_its)
+            self.factorisation = LaggedFactorisation(
+                self.comm, cfg.lagged_lu_max_its, cfg.lagged_lu_ilu
+            )
             pc = self.snes.getKSP().getPC()
             pc.setType(PETSc.PC.Type.PYTHON)
             pc.setPythonContext(self.factorisation)

@@ -103,11 +103,31 @@ def test_lagged_lu_is_renewed_when_the_time_derivative_coefficient_changes():
     assert counts == [1, 1, 1, 1, 2, 2]
 
 
+@pytest.mark.mpi
+def test_the_ilu_correction_of_the_lagged_lu_cuts_the_iterations_of_a_drifting_jacobian():
+    # the wavy interface moves: the Jacobian drifts from the factorised one at every step
+    plain, plain_stats, u_plain = _run("lagged_lu", lagged_lu_ilu=False)
+    corrected, stats, u_corrected = _run("lagged_lu", lagged_lu_ilu=True)
+    _, _, u_ref = _run("mumps")
+    comm = MPI.COMM_WORLD
+    scale = comm.allreduce(float(np.abs(u_ref).max()), MPI.MAX)
+    for u in (u_plain, u_corrected):
+        assert comm.allreduce(float(np.abs(u - u_ref).max()), MPI.MAX) < 1e-8 * scale
+    its_plain = sum(s.linear_its for s in plain_stats)
+    its = sum(s.linear_its for s in stats)
+    # measured: 1669 -> 572 FGMRES iterations and 8 -> 4 factorisations (1 rank), 678 and 6
+    # (2 ranks: the ILU is per rank)
+    assert its < 0.5 * its_plain
+    assert corrected.factorisation.factorisations < plain.factorisation.factorisations
+
+
 def test_bad_solver_values_name_their_field():
     with pytest.raises(ValueError, match=r"^linear: must be 'mumps', 'lagged_lu' or"):
         SolverConfig(linear="lu")
     with pytest.raises(ValueError, match=r"^lagged_lu_max_its: must be an integer >= 1"):
         SolverConfig(lagged_lu_max_its=0)
+    with pytest.raises(ValueError, match=r"^lagged_lu_ilu: must be True or False"):
+        SolverConfig(lagged_lu_ilu=1)
 
 
 @pytest.mark.mpi

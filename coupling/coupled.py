@@ -23,7 +23,7 @@ time levels, x^n the grain centres at the start of the step:
    takes, and v_p^n) for the fluid;
 3. fluid step to t^{n+1} with phi^{n+1}, K, u_s and the nodal load of the *debt* (below);
 4. sample the new fluid at x^n: u^{n+1}, and the pressure gradient G^{n+1} as the P1 nodal
-   (lumped L2) projection of grad p^{n+1} (see ``_PressureGradient``);
+   (lumped L2) projection of grad p^{n+1} (see ``coupling.fluid_sums.PressureGradient``);
 5. grain sub-steps h = dt / n: fluid fields frozen at (x^n, t^{n+1}); each sub-step
    re-evaluates c_p at the current grain velocity and takes the drag implicitly,
    v_new = (v + h (g + F/m + K u)) / (1 + h K) with F = -V_p G^{n+1}(x^n_p), K = c_p / m_p; the
@@ -66,6 +66,7 @@ from coupling.drag import (
     DragParameters,
     grain_forces,
 )
+from coupling.fluid_sums import FluidReceived, PressureGradient
 from coupling.timing import Timers
 
 log = logging.getLogger("sparge")
@@ -430,8 +431,8 @@ class CoupledSimulation:
             V.dofmap.index_map.size_local + V.dofmap.index_map.num_ghosts, np.int64
         )
         self._q_of_v[V.dofmap.list.ravel()] = Q.dofmap.list.ravel()
-        self._pressure = _PressureGradient(fluid, self.porosity.nodal_volume[self._q_of_v])
-        self._received = _FluidReceived(fluid, self._K_grains, self._us_grains)
+        self._pressure = PressureGradient(fluid, self.porosity.nodal_volume[self._q_of_v])
+        self._received = FluidReceived(fluid, self._K_grains, self._us_grains)
 
     def _refuse_outside(self, location):
         if location.outside.size:
@@ -558,7 +559,7 @@ class CoupledSimulation:
                     self.ledger.lost += owed.sum(axis=0)  # a first-order defect, dropped
                 if fluid.config.grain_pressure_force == "implicit":
                     # the fluid took +V_p G^{n+1}(x_p) for grain p: no debt per grain
-                    pressure_total = self._received.pressure()
+                    pressure_total = self._pressure.reaction(fluid.phi)
                     fluid_force += pressure_total
                     self.debt += self._spread(-pressure_force.sum(axis=0) - pressure_total, volume)
                 else:
@@ -1273,115 +1274,3 @@ def _held_anywhere(location) -> np.ndarray:
     held = np.ones(location.num_grains, dtype=bool)
     held[location.outside] = False
     return held
-
-
-class _PressureGradient:
-    """G: the P1 nodal projection of grad p, G_n = (1/V_n) integral of N_n grad p (lumped L2).
-
-    With the fluid's own quadrature, integral of (1 - phi) grad p = sum_n (1 - phi_n) V_n G_n =
-    sum_p V_p G(x_p) whenever 1 - phi_n = S_n / V_n (no clipping): the pressure reaction the
-    fluid takes in its equations is exactly minus the grains' -V_p G(x_p). p includes the
-    hydrostatic part (P2) that the fluid splits off.
-    """
-
-    def __init__(self, fluid, nodal_volume):
-        import dolfinx
-        import ufl
-
-        from fluid.packing import CoefficientPacker
-
-        V = fluid.v.function_space
-        self.G = dolfinx.fem.Function(V, name="pressure_gradient")
-        w = ufl.TestFunction(V)
-        p = _full_pressure(fluid)
-        dx = _fluid_dx(fluid)
-        self._form = dolfinx.fem.form(ufl.inner(ufl.grad(p), w) * dx)
-        self._pack = CoefficientPacker(self._form)
-        self._scale = np.repeat(1.0 / nodal_volume, V.dofmap.bs)
-        # G depends on the fluid's state U (and p_h) only: the arrays it was last built from
-        hydrostatic = getattr(fluid, "hydrostatic", None)
-        self._inputs = [fluid.U.x.array]
-        if hydrostatic is not None:
-            self._inputs.append(hydrostatic.p_h.x.array)
-        self._built_from = None
-        self._comm = fluid.comm
-
-    def update(self):
-        """G of the fluid's current pressure; rebuilt only when the state changed since the
-        last call (a coupled step samples G twice, before and after the fluid step, and the
-        first finds the state of the previous step's second). Collective: the ranks decide
-        together (a rank whose own entries did not change still joins the scatters)."""
-        import dolfinx
-
-        same = self._built_from is not None and all(
-            np.array_equal(a, b) for a, b in zip(self._inputs, self._built_from, strict=True)
-        )
-        if self._comm.size > 1:
-            same = self._comm.allreduce(same, op=MPI.LAND)
-        if same:
-            return self.G
-        self._built_from = [a.copy() for a in self._inputs]
-        b = self.G.x
-        b.array[:] = 0.0
-        dolfinx.fem.assemble_vector(b.array, self._form, coeffs=self._pack.pack())
-        b.scatter_reverse(dolfinx.la.InsertMode.add)
-        b.scatter_forward()
-        b.array[:] *= self._scale
-        return self.G
-
-
-def _full_pressure(fluid):
-
-    p = fluid.parts()[1]
-    if getattr(fluid, "hydrostatic", None) is not None:
-        p = p + fluid.hydrostatic.p_h
-    return p
-
-
-def _fluid_dx(fluid):
-    import ufl
-
-    return ufl.Measure(
-        "dx", domain=fluid.mesh, metadata={"quadrature_degree": fluid.config.quadrature_degree}
-    )
-
-
-class _FluidReceived:
-    """Totals of the grain forces that the fluid takes inside its own equations (N; 2D N/m),
-    assembled with the fluid's quadrature: the implicit drag -integral K_g (v/phi - u_s) and the
-    pressure reaction +integral (1 - phi) grad p."""
-
-    def __init__(self, fluid, K, u_s):
-        import dolfinx
-        import ufl
-
-        from fluid.packing import CoefficientPacker
-
-        V = fluid.v.function_space
-        self.comm = fluid.comm
-        self.bs = V.dofmap.bs
-        self.owned = V.dofmap.index_map.size_local
-        self._vec = dolfinx.fem.Function(V)
-        w = ufl.TestFunction(V)
-        v = fluid.parts()[0]
-        dx = _fluid_dx(fluid)
-        self._drag = dolfinx.fem.form(-K * ufl.inner(v / fluid.phi - u_s, w) * dx)
-        p = _full_pressure(fluid)
-        self._pressure = dolfinx.fem.form(ufl.inner((1 - fluid.phi) * ufl.grad(p), w) * dx)
-        self._packs = {id(f): CoefficientPacker(f) for f in (self._drag, self._pressure)}
-
-    def _total(self, form) -> np.ndarray:
-        import dolfinx
-
-        b = self._vec.x
-        b.array[:] = 0.0
-        dolfinx.fem.assemble_vector(b.array, form, coeffs=self._packs[id(form)].pack())
-        b.scatter_reverse(dolfinx.la.InsertMode.add)
-        local = b.array[: self.owned * self.bs].reshape(-1, self.bs).sum(axis=0)
-        return self.comm.allreduce(local, MPI.SUM) if self.comm.size > 1 else local
-
-    def drag(self) -> np.ndarray:
-        return self._total(self._drag)
-
-    def pressure(self) -> np.ndarray:
-        return self._total(self._pressure)

@@ -1,0 +1,179 @@
+"""What the coupling reads back from the fluid's fields each step, built once per mesh.
+
+``PressureGradient``: the nodal (lumped L2) projection of grad p that the grains sample.
+``FluidReceived``: the total of the implicit drag that the fluid takes inside its equations.
+
+Both were one vector assembly (and one coefficient packing) per call, three a coupled step:
+about 9 ms of the bubbling bed's 11.5 ms of coupling (10.6k nodes). The projection is linear in
+the fluid's P1 pressure, so it is a product with a matrix assembled once, and the pressure
+reaction's total follows from it; the drag's total needs only its integral over the domain, one
+pass over the cells into one value per cell.
+"""
+
+import dolfinx
+import numba
+import numpy as np
+import ufl
+from mpi4py import MPI
+
+from fluid.packing import CoefficientPacker
+
+
+@numba.njit(cache=True)
+def _csr_product(indptr, indices, data, x, stride, offset, out, components):
+    """out[i * components + k] = sum_j A_k[i, j] x[j * stride + offset] for the matrices A_k
+    stored with one sparsity (``data[k]``), over all local rows."""
+    rows = indptr.size - 1
+    for i in range(rows):
+        for k in range(components):
+            total = 0.0
+            for jj in range(indptr[i], indptr[i + 1]):
+                total += data[k, jj] * x[indices[jj] * stride + offset]
+            out[i * components + k] = total
+
+
+def _fluid_dx(fluid):
+    return ufl.Measure(
+        "dx", domain=fluid.mesh, metadata={"quadrature_degree": fluid.config.quadrature_degree}
+    )
+
+
+class PressureGradient:
+    """G: the P1 nodal projection of grad p, G_n = (1/V_n) integral of N_n grad p (lumped L2).
+
+    With the fluid's own quadrature, integral of (1 - phi) grad p = sum_n (1 - phi_n) V_n G_n =
+    sum_p V_p G(x_p) whenever 1 - phi_n = S_n / V_n (no clipping): the pressure reaction the
+    fluid takes in its equations is exactly minus the grains' -V_p G(x_p). p includes the
+    hydrostatic part (P2) that the fluid splits off.
+
+    The part of the P1 unknown p is B p, with B_k[n, m] = integral of N_n dN_m/dx_k assembled
+    once (not finalised: each rank's rows hold its own cells' share, as an assembled vector
+    before its reverse scatter); the hydrostatic part's projection is assembled again only when
+    p_h changes (two fluids).
+    """
+
+    def __init__(self, fluid, nodal_volume):
+        V = fluid.v.function_space
+        Q = fluid.p.function_space
+        dim = fluid.mesh.geometry.dim
+        self.G = dolfinx.fem.Function(V, name="pressure_gradient")
+        dx = _fluid_dx(fluid)
+        p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
+        matrices = [
+            dolfinx.fem.assemble_matrix(dolfinx.fem.form(p.dx(k) * q * dx)) for k in range(dim)
+        ]
+        for m in matrices[1:]:
+            if not (
+                np.array_equal(m.indptr, matrices[0].indptr)
+                and np.array_equal(m.indices, matrices[0].indices)
+            ):
+                raise RuntimeError("pressure gradient: the component matrices differ in sparsity")
+        rows, columns = matrices[0].index_map(0), matrices[0].index_map(1)
+        nodes = Q.dofmap.index_map
+        if not (rows.size_local == nodes.size_local and np.array_equal(rows.ghosts, nodes.ghosts)):
+            raise RuntimeError("pressure gradient: the matrix rows are not the local nodes")
+        # in parallel the column map extends the nodes' ghosts, for the columns that other ranks'
+        # cells add to owned rows; this rank's own share there is zero (the matrix is not
+        # finalised), and every column its cells touch is a local node
+        data = np.array([m.data for m in matrices])
+        local = nodes.global_to_local(columns.local_to_global(matrices[0].indices))
+        foreign = local < 0
+        if np.any(data[:, foreign] != 0.0):
+            raise RuntimeError("pressure gradient: a local cell couples to a non-local node")
+        local[foreign] = 0
+        data[:, foreign] = 0.0
+        self._indptr = matrices[0].indptr
+        self._indices = local.astype(np.int32)
+        self._data = data
+        self._U = fluid.U.x.array
+        self._stride = fluid.U.function_space.dofmap.index_map_bs
+        self._offset = dim  # p follows the d velocity components at each node
+        self._scale = np.repeat(1.0 / nodal_volume, dim)
+        self._integral = np.zeros_like(self.G.x.array)
+        self._owned = V.dofmap.index_map.size_local
+        self._dim = dim
+        hydrostatic = getattr(fluid, "hydrostatic", None)
+        self._p_h = None if hydrostatic is None else hydrostatic.p_h
+        if self._p_h is not None:
+            w = ufl.TestFunction(V)
+            self._hydrostatic_form = dolfinx.fem.form(ufl.inner(ufl.grad(self._p_h), w) * dx)
+            self._hydrostatic_part = np.zeros_like(self.G.x.array)
+        self._hydrostatic_from = None
+        self._built_from = None
+        self._comm = fluid.comm
+
+    def _hydrostatic_projection(self):
+        """The (unscattered) assembled integral of N_n grad p_h, again only if p_h changed."""
+        if self._hydrostatic_from is None or not np.array_equal(
+            self._p_h.x.array, self._hydrostatic_from
+        ):
+            self._hydrostatic_from = self._p_h.x.array.copy()
+            self._hydrostatic_part[:] = 0.0
+            dolfinx.fem.assemble_vector(self._hydrostatic_part, self._hydrostatic_form)
+        return self._hydrostatic_part
+
+    def update(self):
+        """G of the fluid's current pressure; rebuilt only when the state changed since the
+        last call (a coupled step samples G twice, before and after the fluid step, and the
+        first finds the state of the previous step's second). Collective: the ranks decide
+        together (a rank whose own entries did not change still joins the scatters)."""
+        inputs = [self._U] + ([] if self._p_h is None else [self._p_h.x.array])
+        same = self._built_from is not None and all(
+            np.array_equal(a, b) for a, b in zip(inputs, self._built_from, strict=True)
+        )
+        if self._comm.size > 1:
+            same = self._comm.allreduce(same, op=MPI.LAND)
+        if same:
+            return self.G
+        self._built_from = [a.copy() for a in inputs]
+        b = self.G.x
+        _csr_product(
+            self._indptr, self._indices, self._data, self._U, self._stride, self._offset,
+            b.array, self._dim,
+        )  # fmt: skip
+        if self._p_h is not None:
+            b.array[:] += self._hydrostatic_projection()
+        b.scatter_reverse(dolfinx.la.InsertMode.add)
+        b.scatter_forward()
+        self._integral[:] = b.array
+        b.array[:] *= self._scale
+        return self.G
+
+    def reaction(self, phi) -> np.ndarray:
+        """The pressure reaction the fluid takes, integral of (1 - phi) grad p (N; 2D N/m),
+        with ``phi`` the fluid's P1 porosity: sum_n (1 - phi_n) integral of N_n grad p. The
+        same sum as the fluid's, for any quadrature: 1 - phi = sum_n (1 - phi_n) N_n at every
+        point, and the projection uses the fluid's quadrature (collective)."""
+        self.update()
+        owned = self._owned
+        local = ((1.0 - phi.x.array[:owned])[:, None] * self._integral[: owned * self._dim]
+                 .reshape(owned, self._dim)).sum(axis=0)  # fmt: skip
+        return self._comm.allreduce(local, MPI.SUM) if self._comm.size > 1 else local
+
+
+class FluidReceived:
+    """The total of the implicit drag that the fluid takes inside its own equations,
+    -integral K_g (v/phi - u_s) (N; 2D N/m), with the fluid's quadrature (v / phi is not
+    polynomial: the total must use the quadrature of the fluid's forms to balance the grains'
+    share to round-off), from one pass over the cells."""
+
+    def __init__(self, fluid, K, u_s):
+        self.comm = fluid.comm
+        dim = fluid.mesh.geometry.dim
+        self.dim = dim
+        cells = dolfinx.fem.functionspace(fluid.mesh, ("DG", 0, (dim,)))
+        self._owned = cells.dofmap.index_map.size_local
+        self._cell_values = dolfinx.fem.Function(cells)
+        w = ufl.TestFunction(cells)
+        v = fluid.parts()[0]
+        drag = -K * (v / fluid.phi - u_s)
+        self._form = dolfinx.fem.form(ufl.inner(drag, w) * _fluid_dx(fluid))
+        self._pack = CoefficientPacker(self._form)
+
+    def drag(self) -> np.ndarray:
+        """The total with the current fields (collective)."""
+        b = self._cell_values.x.array
+        b[:] = 0.0
+        dolfinx.fem.assemble_vector(b, self._form, coeffs=self._pack.pack())
+        local = b[: self._owned * self.dim].reshape(-1, self.dim).sum(axis=0)
+        return self.comm.allreduce(local, MPI.SUM) if self.comm.size > 1 else local

@@ -1,0 +1,86 @@
+"""The coupling's read-back of the fluid (coupling/fluid_sums.py) against direct assembly of
+the forms it replaces: the nodal projection of grad p (P1 unknown plus the P2 hydrostatic part),
+the pressure reaction integral (1 - phi) grad p and the implicit drag's total; 1 and 2 ranks."""
+
+import dolfinx
+import numpy as np
+import pytest
+import ufl
+from mpi4py import MPI
+
+from coupling.fluid_sums import FluidReceived, PressureGradient
+from fluid import BoundaryCondition, FluidConfig, FluidSolver, Phase
+from meshes import MeshSpec, build_mesh
+
+
+def _fluid_with_fields():
+    """A water box on an unstructured mesh with smooth non-trivial p, v, phi, K and u_s."""
+    domain = build_mesh(MeshSpec(dim=2, size=(0.02, 0.03), cell_size=2.5e-3), MPI.COMM_WORLD)
+    walls = {name: BoundaryCondition("no_slip") for name in ("bottom", "left", "right", "top")}
+    fluid = FluidSolver(
+        domain, FluidConfig(phases=(Phase("water", 1000.0, 1e-3),), boundaries=walls)
+    )
+    x = fluid.W.tabulate_dof_coordinates()
+    U = fluid.U.x.array.reshape(-1, 3)
+    U[:, 0] = np.sin(200 * x[:, 1])
+    U[:, 1] = np.cos(150 * x[:, 0]) * x[:, 1]
+    U[:, 2] = 1e3 * np.sin(300 * x[:, 0] + 100 * x[:, 1]) + 5e4 * x[:, 0] ** 2
+    fluid.phi.interpolate(lambda x: 0.6 + 0.3 * np.sin(400 * x[0]) * np.cos(250 * x[1]))
+    K = dolfinx.fem.Function(fluid.phi.function_space)
+    K.interpolate(lambda x: 50.0 + 40.0 * np.cos(300 * x[0] * x[1] * 1e2))
+    u_s = dolfinx.fem.Function(fluid.v.function_space)
+    u_s.interpolate(lambda x: np.vstack([0.1 * x[1] * 30, -0.2 + 0 * x[0]]))
+    return fluid, K, u_s
+
+
+def _assembled(fluid, form):
+    b = dolfinx.fem.assemble_vector(dolfinx.fem.form(form))
+    b.scatter_reverse(dolfinx.la.InsertMode.add)
+    b.scatter_forward()
+    return b.array
+
+
+@pytest.mark.mpi
+def test_pressure_gradient_and_reaction_equal_their_forms():
+    fluid, K, u_s = _fluid_with_fields()
+    assert fluid.hydrostatic is not None  # the P2 part is in
+    comm = MPI.COMM_WORLD
+    V = fluid.v.function_space
+    dx = ufl.Measure("dx", domain=fluid.mesh, metadata={"quadrature_degree": 2})
+    w = ufl.TestFunction(V)
+    Q = fluid.phi.function_space
+    volume = _assembled(fluid, ufl.TestFunction(Q) * dx)
+    p = fluid.parts()[1] + fluid.hydrostatic.p_h
+    reference = _assembled(fluid, ufl.inner(ufl.grad(p), w) * dx) / np.repeat(volume, 2)
+    gradient = PressureGradient(fluid, volume)
+    G = gradient.update().x.array
+    owned = V.dofmap.index_map.size_local * 2
+    scale = comm.allreduce(float(np.abs(reference[:owned]).max()), MPI.MAX)
+    error = comm.allreduce(float(np.abs(G - reference).max()), MPI.MAX)
+    assert scale > 1e4 and error < 1e-13 * scale  # ghosts included
+    # a new state is seen: G follows it
+    fluid.U.x.array[2::3] *= -2.0
+    G2 = gradient.update().x.array
+    reference2 = _assembled(fluid, ufl.inner(ufl.grad(p), w) * dx) / np.repeat(volume, 2)
+    assert comm.allreduce(float(np.abs(G2 - reference2).max()), MPI.MAX) < 1e-13 * 2 * scale
+
+    reaction = gradient.reaction(fluid.phi)
+    direct = [
+        comm.allreduce(
+            dolfinx.fem.assemble_scalar(dolfinx.fem.form((1 - fluid.phi) * p.dx(k) * dx)), MPI.SUM
+        )
+        for k in range(2)
+    ]
+    assert np.abs(reaction - direct).max() < 1e-12 * np.abs(direct).max()
+
+    drag = FluidReceived(fluid, K, u_s).drag()
+    v = fluid.parts()[0]
+    direct = [
+        comm.allreduce(
+            dolfinx.fem.assemble_scalar(dolfinx.fem.form(-K * (v[k] / fluid.phi - u_s[k]) * dx)),
+            MPI.SUM,
+        )
+        for k in range(2)
+    ]
+    assert np.abs(drag - direct).max() < 1e-12 * np.abs(direct).max()
+    assert np.abs(direct).min() > 0

@@ -241,3 +241,70 @@ def transfer_impulses(n_keys, old_a, old_b, old_p, new_a, new_b, new_p):
                 found += 1
                 break
     return found
+
+
+# ---------------------------------------------------------------------- one sub-step, fused
+# ``GrainSolver.step`` calls these three instead of the nine kernels and NumPy operations they
+# are made of: after the Gauss-Seidel sweeps (a working set of ~0.5 MB) every Python-level
+# operation runs cache-cold, 10-45 us each (measured in the depot of bench/coupled_step.py:
+# ``Walls.advance``, two tiny NumPy updates, 45 us a sub-step there against 3 us warm). The
+# arithmetic is that of the kernels they call, in the same order: the same bits.
+
+
+@numba.njit(cache=True)
+def prepare_step(
+    v, omega, m, inertia, r, fixed, dt, gravity, force, torque, drag, u_fluid, v_out, w_out,
+    wm_out, wi_out, x, x_ref, facets, facets_ref, planes_point, planes_ref, wall_velocity,
+    has_ref,
+):  # fmt: skip
+    """``free_velocity``, then the motion since the last detection: returns (ok, reach,
+    walls_reach) with reach = max |x - x_ref| + dt max |v_free| and walls_reach =
+    ``wall_reach`` (both 0 without a reference, ``has_ref`` False); ok is False (and nothing
+    computed) when a drag coefficient is not >= 0."""
+    for i in range(drag.shape[0]):
+        if not drag[i] >= 0.0:
+            return False, 0.0, 0.0
+    free_velocity(
+        v, omega, m, inertia, r, fixed, dt, gravity, force, torque, drag, u_fluid, v_out,
+        w_out, wm_out, wi_out,
+    )  # fmt: skip
+    if not has_ref:
+        return True, 0.0, 0.0
+    reach = max_displacement(x, x_ref)
+    reach += dt * max_speed(v_out)
+    walls_reach = wall_reach(facets, facets_ref, planes_point, planes_ref, wall_velocity, dt)
+    return True, reach, walls_reach
+
+
+@numba.njit(cache=True)
+def pack_and_geometry(
+    order, x, v, omega, r, wm, wi, wall_velocity, xs, B, rs, ci, cj, kind, facets, planes, dt,
+    C, gap,
+):  # fmt: skip
+    """``pack_bodies`` then ``contact_geometry``."""
+    pack_bodies(order, x, v, omega, r, wm, wi, wall_velocity, xs, B)
+    contact_geometry(xs, rs, B, ci, cj, kind, facets, planes, dt, C, gap)
+
+
+@numba.njit(cache=True)
+def finish_step(
+    order, r, B, v, omega, x, angle, fixed, dt, facets, planes, wall_velocity, C, col_pn
+):
+    """``unpack_bodies``, ``advance_positions``, ``Walls.advance`` (facets, then the planes'
+    points, += dt velocity) in one pass each; returns how many contacts carry a normal impulse
+    (C[:, col_pn] != 0)."""
+    unpack_bodies(order, r, B, v, omega)
+    advance_positions(x, v, omega, angle, fixed, dt)
+    nf = facets.shape[0]
+    for f in range(nf):
+        for a in range(facets.shape[1]):
+            for d in range(facets.shape[2]):
+                facets[f, a, d] += dt * wall_velocity[f, d]
+    for w in range(planes.shape[0]):
+        for d in range(planes.shape[2]):
+            planes[w, 0, d] += dt * wall_velocity[nf + w, d]
+    active = 0
+    for k in range(C.shape[0]):
+        if C[k, col_pn] != 0.0:
+            active += 1
+    return active

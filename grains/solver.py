@@ -13,17 +13,7 @@ import numpy as np
 
 from grains.config import GrainsConfig
 from grains.gauss_seidel import BODY_COLUMNS, CONTACT_COLUMNS, gauss_seidel_2d, gauss_seidel_3d
-from grains.kernels import (
-    advance_positions,
-    contact_geometry,
-    free_velocity,
-    max_displacement,
-    max_speed,
-    pack_bodies,
-    transfer_impulses,
-    unpack_bodies,
-    wall_reach,
-)
+from grains.kernels import finish_step, pack_and_geometry, prepare_step, transfer_impulses
 from grains.neighbours import PAIR, cell_sort, facet_cells, find_candidates, make_grid
 from grains.state import GrainState
 from grains.walls import Walls
@@ -132,21 +122,6 @@ class GrainSolver:
         """Force a new contact detection at the next step (after moving grains by hand)."""
         self._x_ref = None
 
-    def _needs_detection(self, dt: float) -> bool:
-        if self._x_ref is None:
-            return True
-        reach = max_displacement(self.state.x, self._x_ref)
-        if self.state.n:
-            reach += dt * max_speed(self._v_free)
-        walls = self.walls
-        walls_reach = 0.0
-        if walls.count:
-            walls_reach = wall_reach(
-                walls.facets, self._walls_ref[0], walls.planes[:, 0], self._walls_ref[1],
-                walls.velocity, dt,
-            )  # fmt: skip
-        return 2.0 * reach >= self.alert or reach + walls_reach >= self.alert
-
     def _keys(self, ci, cj, kind):
         """Contact keys in the caller's numbering: (a, b) with a < b for pairs, and whether
         the stored orientation (i -> j) is the reverse of (a -> b)."""
@@ -254,68 +229,40 @@ class GrainSolver:
                 raise ValueError(
                     f"drag_coefficient, fluid_velocity: must have shapes ({n},), ({n}, {dim})"
                 )
-            if not np.all(drag >= 0):
-                raise ValueError("drag_coefficient: must be >= 0")
         if force.shape[0] and force.shape != (n, dim):
             raise ValueError(f"force: must have shape ({n}, {dim}) (got {force.shape})")
         omega = st.omega.reshape(n, ncol_w)
-        free_velocity(
-            st.v,
-            omega,
-            st.m,
-            st.inertia,
-            st.r,
-            st.fixed,
-            dt,
-            self.gravity,
-            force,
-            torque,
-            drag,
-            u_f,
-            self._v_free,
-            self._w_free,
-            self._wm,
-            self._wi,
-        )
+        walls = self.walls
+        has_ref = self._x_ref is not None
+        facets_ref, planes_ref = self._walls_ref if has_ref else (walls.facets, walls.planes[:, 0])
+        ok, reach, walls_reach = prepare_step(
+            st.v, omega, st.m, st.inertia, st.r, st.fixed, dt, self.gravity, force, torque, drag,
+            u_f, self._v_free, self._w_free, self._wm, self._wi, st.x,
+            self._x_ref if has_ref else self._empty2, walls.facets, facets_ref,
+            walls.planes[:, 0], planes_ref, walls.velocity, has_ref,
+        )  # fmt: skip
+        if not ok:
+            raise ValueError("drag_coefficient: must be >= 0")
         t1, c1 = time.perf_counter(), time.thread_time()
-        redetected = self._needs_detection(dt)
+        redetected = not has_ref or 2.0 * reach >= self.alert or reach + walls_reach >= self.alert
         if redetected:
             self._detect()
         t2, c2 = time.perf_counter(), time.thread_time()
-        pack_bodies(
-            self.order,
-            st.x,
-            self._v_free,
-            self._w_free,
-            st.r,
-            self._wm,
-            self._wi,
-            self.walls.velocity,
-            self._xs,
-            self._B,
-        )
-        contact_geometry(
-            self._xs,
-            self._rs,
-            self._B,
-            self._ci,
-            self._cj,
-            self._kind,
-            self.walls.facets,
-            self.walls.planes,
-            dt,
-            self._C,
-            self._gap,
-        )
+        pack_and_geometry(
+            self.order, st.x, self._v_free, self._w_free, st.r, self._wm, self._wi,
+            walls.velocity, self._xs, self._B, self._rs, self._ci, self._cj, self._kind,
+            walls.facets, walls.planes, dt, self._C, self._gap,
+        )  # fmt: skip
         t3, c3 = time.perf_counter(), time.thread_time()
         sweep = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
         iterations, residual, solves, cg_iterations = sweep(
             self._B, self._C, self._ci, self._cj, self.tolerance, self.max_iterations
         )
         t4, c4 = time.perf_counter(), time.thread_time()
-        unpack_bodies(self.order, st.r, self._B, st.v, omega)
-        advance_positions(st.x, st.v, omega, st.angle if dim == 2 else self._empty1, st.fixed, dt)
-        self.walls.advance(dt)
+        active = finish_step(
+            self.order, st.r, self._B, st.v, omega, st.x, st.angle if dim == 2 else self._empty1,
+            st.fixed, dt, walls.facets, walls.planes, walls.velocity, self._C, 6 if dim == 2 else 7,
+        )  # fmt: skip
         cap_hit = residual >= self.tolerance
         self.steps += 1
         if cap_hit:
@@ -329,7 +276,6 @@ class GrainSolver:
                 self.steps,
                 self.cap_hits,
             )
-        pn = self._C[:, 6 if dim == 2 else 7]
         t5 = time.perf_counter()
         return StepStats(
             iterations=int(iterations),
@@ -338,7 +284,7 @@ class GrainSolver:
             cg_iterations=int(cg_iterations),
             cap_hit=bool(cap_hit),
             contacts=int(self._ci.size),
-            active_contacts=int(np.count_nonzero(pn)),
+            active_contacts=int(active),
             redetected=bool(redetected),
             time_detection=t2 - t1,
             time_gauss_seidel=t4 - t3,

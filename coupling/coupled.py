@@ -64,6 +64,7 @@ from coupling.drag import (
     DRAG_LAWS,
     VOIDAGES_2D,
     DragParameters,
+    drag_coefficients,
     grain_forces,
 )
 from coupling.fluid_sums import FluidReceived, PressureGradient
@@ -492,9 +493,9 @@ class CoupledSimulation:
             if two_way:
                 self._update_porosity(location)  # phi^{n+1}
                 at_start = self._sample()  # u^n at x^n
-                forces = self._forces(at_start, st.v)
                 if cfg.implicit_drag:
-                    K_fluid_c = self._fluid_drag_coefficient(forces.coefficient, dt)
+                    c_start = self._coefficients(at_start, st.v)
+                    K_fluid_c = self._fluid_drag_coefficient(c_start, dt)
                     self._implicit_fields(K_fluid_c)
                     u_s = st.v.copy()
                 self._set_fluid_drag(enabled=cfg.implicit_drag)
@@ -528,14 +529,14 @@ class CoupledSimulation:
             with self.timer("coupling"):
                 c = self._start_coefficient if k == 0 else None
                 if c is None:
-                    c = self._forces(at_new, st.v).coefficient
-                rate = c / st.m
-                v_free = self._free_velocity(h, pressure_force, rate, at_new.u, v_free)
+                    c = self._coefficients(at_new, st.v)
+                rate = np.empty_like(c)
+                v_free = self._free_velocity(h, pressure_force, c, at_new.u, v_free, rate)
             with self.timer("contacts"):
                 grain_stats = self.grain_solver.step(
                     h, force=pressure_force, drag_coefficient=rate, fluid_velocity=at_new.u
                 )
-            received += c[:, None] * (at_new.u - st.v)
+            _received_kernel(c, at_new.u, st.v, received)  # += c_p (u - v)
         with self.timer("coupling"):
             self.held = _held_fraction(v_start, v_free, st.v, self.held)
         with self.timer("coupling"):
@@ -609,6 +610,12 @@ class CoupledSimulation:
             velocity=velocity,
         )
 
+    def _coefficients(self, fluid_at_grains, velocity):
+        """The drag coefficients c_p alone (``_forces(...).coefficient``, the same bits)."""
+        return drag_coefficients(
+            self.drag_parameters, fluid_at_grains, diameter=2.0 * self.state.r, velocity=velocity
+        )
+
     def _fluid_drag_coefficient(self, coefficient, dt):
         """Per grain, the coefficient of the fluid's implicit drag K (u - v_p^n) in the coming
         step (kg/s; 2D kg/(m s)).
@@ -632,17 +639,22 @@ class CoupledSimulation:
         n = max(1, int(self.grain_substeps_last))
         hk = (dt / n) * c / self.state.m
         r = 1.0 / (1.0 + hk)
-        S = np.mean(r[:, None] ** np.arange(1, n + 1)[None, :], axis=1)
-        return c * (S + (1.0 - S) * self.held)
+        powers = r[:, None] ** np.arange(1, n + 1)[None, :]  # NumPy's pow (not numba's)
+        if n >= 8:  # NumPy's mean sums 8 or more terms pairwise
+            S = np.mean(powers, axis=1)
+            return c * (S + (1.0 - S) * self.held)
+        out = np.empty_like(c)
+        _response_kernel(c, powers, self.held, out)
+        return out
 
-    def _free_velocity(self, h, force, rate, u, v):
+    def _free_velocity(self, h, force, coefficient, u, v, rate):
         """The velocity a grain of velocity v would reach in a sub-step h without contacts,
-        m/s."""
+        m/s, under the drag coefficient c_p; its rate c_p / m_p into ``rate``."""
         st = self.state
         gravity = np.asarray(self.scene.gravity, dtype=np.float64)
         fixed = np.zeros(0, dtype=bool) if st.fixed is None else st.fixed
         v_free = np.empty_like(st.v)
-        _free_velocity_kernel(v, h, force, st.m, gravity, rate, u, fixed, st.v, v_free)
+        _free_velocity_kernel(v, h, force, st.m, gravity, coefficient, rate, u, fixed, st.v, v_free)
         return v_free
 
     def _implicit_fields(self, coefficient):
@@ -699,7 +711,9 @@ class CoupledSimulation:
         MAX_GRAIN_SUBSTEPS."""
         if self.state.n == 0:
             return n_sub
-        speed = self.comm.allreduce(self._contact_free_speed(dt, fluid_at_grains), op=MPI.MAX)
+        speed = self._contact_free_speed(dt, fluid_at_grains)
+        if self.comm.size > 1:
+            speed = self.comm.allreduce(speed, op=MPI.MAX)
         needed = math.ceil(dt * speed / (0.25 * self.grain_solver.alert))
         chosen = int(min(max(n_sub, needed), MAX_GRAIN_SUBSTEPS))
         if chosen > n_sub:
@@ -721,7 +735,7 @@ class CoupledSimulation:
         ``_advance_particles``, which sizes its sub-steps from v^n + dt f / m).
         """
         st, at = self.state, fluid_at_grains
-        self._start_coefficient = self._forces(at, st.v).coefficient
+        self._start_coefficient = self._coefficients(at, st.v)
         fixed = np.zeros(0, dtype=bool) if st.fixed is None else st.fixed
         gravity = np.asarray(self.scene.gravity, dtype=np.float64)
         return _contact_free_speed_kernel(
@@ -1219,6 +1233,19 @@ def _held_kernel(v_before, v_free, v_after, out):
 
 
 @numba.njit(cache=True)
+def _response_kernel(c, powers, held, out):
+    """``_fluid_drag_coefficient``'s c (S + (1 - S) h) with S the row means of ``powers``, in
+    one pass and NumPy's arithmetic (rows of fewer than 8 terms, which it sums in order)."""
+    n, m = powers.shape
+    for i in range(n):
+        s = 0.0
+        for j in range(m):
+            s += powers[i, j]
+        S = s / m
+        out[i] = c[i] * (S + (1.0 - S) * held[i])
+
+
+@numba.njit(cache=True)
 def _contact_free_speed_kernel(v, m, volume, grad_p, found, gravity, coefficient, u, fixed, dt):
     """``CoupledSimulation._contact_free_speed`` per grain, m/s: the larger of max |v^n| and
     max |v^n + (1 - exp(-K dt)) / K (F/m + K (u - v^n))| (K = c_p / m_p; the reach -> dt as
@@ -1244,10 +1271,13 @@ def _contact_free_speed_kernel(v, m, volume, grad_p, found, gravity, coefficient
 
 
 @numba.njit(cache=True)
-def _free_velocity_kernel(v, h, force, m, gravity, rate, u, fixed, v_fixed, out):
+def _free_velocity_kernel(v, h, force, m, gravity, coefficient, rate, u, fixed, v_fixed, out):
     """``coupling.drag.implicit_velocity`` under force + m g, in one pass and the same
-    arithmetic: (v + h ((F + m g) / m + K u)) / (1 + h K); fixed grains take ``v_fixed``."""
+    arithmetic: (v + h ((F + m g) / m + K u)) / (1 + h K) with K = c / m (into ``rate``);
+    fixed grains take ``v_fixed``."""
     n, dim = v.shape
+    for i in range(n):
+        rate[i] = coefficient[i] / m[i]
     for i in range(n):
         if fixed.shape[0] and fixed[i]:
             for d in range(dim):
@@ -1256,6 +1286,15 @@ def _free_velocity_kernel(v, h, force, m, gravity, rate, u, fixed, v_fixed, out)
         for d in range(dim):
             f = force[i, d] + m[i] * gravity[d]
             out[i, d] = (v[i, d] + h * (f / m[i] + rate[i] * u[i, d])) / (1.0 + h * rate[i])
+
+
+@numba.njit(cache=True)
+def _received_kernel(c, u, v, received):
+    """received += c[:, None] * (u - v) in one pass (the same arithmetic)."""
+    n, dim = v.shape
+    for i in range(n):
+        for d in range(dim):
+            received[i, d] += c[i] * (u[i, d] - v[i, d])
 
 
 @numba.njit(cache=True)

@@ -287,6 +287,64 @@ def grain_forces(
     return GrainForces(drag=drag, pressure=pressure, coefficient=coef, rho=rho, mu=mu, reynolds=re)
 
 
+@numba.njit(cache=True)
+def _coefficient_kernel(law, voidage_2d, d, u, up, a, phi, found, props, coef):
+    """``_forces_kernel``'s coefficient c alone (the same arithmetic, so the same bits);
+    returns 1 if a located grain has phi <= 0 or a diameter <= 0, else 0."""
+    n, gdim = u.shape
+    rho1, rho2, mu1, mu2, width = props[0], props[1], props[2], props[3], props[4]
+    hoomans = gdim == 2 and voidage_2d == VOIDAGE_HOOMANS
+    bad = 0
+    for i in range(n):
+        if not d[i] > 0.0:
+            bad = 1
+        if not found[i]:
+            coef[i] = 0.0
+            continue
+        if phi[i] <= 0.0:
+            bad = 1
+        A = smooth_clamp01(a[i], width)
+        rho = A * rho1 + (1.0 - A) * rho2
+        mu = A * mu1 + (1.0 - A) * mu2
+        w2 = 0.0
+        for k in range(gdim):
+            w2 += (u[i, k] - up[i, k]) ** 2
+        wnorm = np.sqrt(w2)
+        voidage = hoomans_porosity(phi[i]) if hoomans else phi[i]
+        coef[i] = drag_coefficient(law, gdim, d[i], voidage, rho, mu, wnorm)
+    return bad
+
+
+def drag_coefficients(
+    parameters: DragParameters,
+    fluid: FluidAtGrains,
+    *,
+    diameter: np.ndarray,
+    velocity: np.ndarray,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """``grain_forces(...).coefficient`` alone, in one pass (the same bits; the coupled step
+    needs only c three times a step): (n,) c into ``out`` (a new array if None)."""
+    n, gdim = fluid.u.shape
+    d = _column(diameter, n, "diameter")
+    up = np.ascontiguousarray(velocity, dtype=np.float64)
+    if up.shape != (n, gdim):
+        raise ValueError(f"velocity: must have shape ({n}, {gdim}) (got {up.shape})")
+    props = np.array(
+        [parameters.rho1, parameters.rho2, parameters.mu1, parameters.mu2, parameters.clamp_width]
+    )
+    coef = np.empty(n) if out is None else out
+    bad = _coefficient_kernel(
+        parameters.law_id, VOIDAGES_2D[parameters.voidage_2d], d, fluid.u, up, fluid.a,
+        fluid.phi, fluid.found, props, coef,
+    )  # fmt: skip
+    if bad:
+        if not np.all(d > 0):
+            raise ValueError("diameter: must be > 0 for every grain")
+        raise ValueError("phi: must be > 0 at every located grain (set a porosity floor > 0)")
+    return coef
+
+
 def implicit_rate(coefficient: np.ndarray, mass: np.ndarray) -> np.ndarray:
     """K = c / m (1/s) from the drag coefficient c (kg/s; 2D kg/(m s)) and the grain mass m
     (kg; 2D kg/m per unit depth)."""

@@ -31,11 +31,13 @@ add: K = K_n + K_w, and K u_s stays sum_p c_p N_n u_p / V_n.
 """
 
 import dolfinx
+import numba
 import numpy as np
 
 from coupling.deposit import deposit
 from coupling.drag import DragParameters, mixture_kernel
 from coupling.locate import GrainLocation
+from coupling.sample import p1_dofmap
 
 
 def reaction_loads(location: GrainLocation, forces: np.ndarray, out):
@@ -71,13 +73,54 @@ def implicit_drag_fields(
     # their nodes differently)
     if work is None:
         work = dolfinx.fem.Function(u_s.function_space)
-    weight = deposit(location, np.repeat(c[:, None], bs, axis=1), work)
-    deposit(location, c, K)
-    deposit(location, c[:, None] * up, u_s)
-    safe = np.where(weight.x.array > 0, weight.x.array, 1.0)
-    u_s.x.array[:] /= safe
-    K.x.array[:] /= nodal_volume
+    if up.shape != (location.num_grains, bs) or c.shape != (location.num_grains,):
+        raise ValueError(
+            f"coefficient, grain_velocity: must have shapes ({location.num_grains},), "
+            f"({location.num_grains}, {bs})"
+        )
+    vdofs, _ = p1_dofmap(u_s, "u_s")
+    kdofs, _ = p1_dofmap(K, "K")
+    up = np.ascontiguousarray(up)
+    # the three deposits (weights, K, c u_p) in one pass, each as ``deposit`` does it
+    for f in (work, K, u_s):
+        f.x.array[:] = 0.0
+    _drag_fields_kernel(
+        location.cells, location.weights, vdofs, kdofs, bs, c, up, work.x.array, K.x.array,
+        u_s.x.array,
+    )  # fmt: skip
+    for f in (work, K, u_s):
+        f.x.scatter_reverse(dolfinx.la.InsertMode.add)
+        f.x.scatter_forward()
+    _drag_fields_divide(work.x.array, u_s.x.array, K.x.array, nodal_volume)
     return K, u_s
+
+
+@numba.njit(cache=True)
+def _drag_fields_kernel(cells, weights, vdofs, kdofs, bs, c, up, weight, K, cu):
+    """``deposit`` of c (repeated over the block), of c (scalar) and of c u_p, in one pass
+    over the grains (per entry the same terms in the same order)."""
+    for i in range(cells.shape[0]):
+        cell = cells[i]
+        if cell < 0:
+            continue
+        for j in range(vdofs.shape[1]):
+            w = 1.0 * weights[i, j]
+            base = bs * vdofs[cell, j]
+            for k in range(bs):
+                weight[base + k] += w * c[i]
+            K[kdofs[cell, j]] += w * c[i]
+            for k in range(bs):
+                cu[base + k] += w * (c[i] * up[i, k])
+
+
+@numba.njit(cache=True)
+def _drag_fields_divide(weight, u_s, K, nodal_volume):
+    """u_s /= weight where weight > 0; K /= V_n."""
+    for e in range(u_s.shape[0]):
+        if weight[e] > 0:
+            u_s[e] /= weight[e]
+    for e in range(K.shape[0]):
+        K[e] /= nodal_volume[e]
 
 
 def hele_shaw_coefficient(parameters: DragParameters, gap: float, a, phi, out):

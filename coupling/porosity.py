@@ -167,8 +167,9 @@ class PorosityField:
         )
         comm = self.locator.comm
         sums = np.array([float(count), removed, self.solid.x.array[: self.num_owned].sum()])
-        lowest = comm.allreduce(lowest, op=MPI.MIN)
-        comm.Allreduce(MPI.IN_PLACE, sums, op=MPI.SUM)
+        if comm.size > 1:  # (on one rank both are the identity)
+            lowest = comm.allreduce(lowest, op=MPI.MIN)
+            comm.Allreduce(MPI.IN_PLACE, sums, op=MPI.SUM)
         report = PorosityReport(
             solid_volume=float(sums[2]),
             clipped_nodes=int(round(sums[0])),

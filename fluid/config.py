@@ -212,11 +212,11 @@ class SolverConfig:
         max_it: Newton iterations at most.
         ksp_rtol: relative tolerance of the iterative linear solvers. With ``newton =
             "single"`` the step's error is its linearisation's, and 1e-3 is plenty: the
-            bubbling bed of bench/coupled_step.py after 30 steps moves by 5.0e-5 in U (grains
-            6.9e-3 r) from the exact linear solve, against 4.6e-3 (0.21 r) between one Newton
-            iteration and converged Newton, with 41 % fewer FGMRES iterations than at 1e-8;
-            1e-2 moves it by 7.4e-4 (0.11 r), no longer small beside the linearisation's
-            (bench/single_newton_tolerance.py).
+            bubbling bed of bench/coupled_step.py after 30 steps (``lagged_lu``) moves by
+            2.6e-5 in U (grains 1.6e-3 r) from the exact linear solve, against 4.6e-3 (0.21 r)
+            between one Newton iteration and converged Newton, with 90 FGMRES iterations
+            against 197 at 1e-8; 1e-2 moves it by 6.4e-4 (2.2e-2 r), no longer small beside
+            the linearisation's (bench/single_newton_tolerance.py).
         lagged_lu_max_its: with ``"lagged_lu"``, the mean FGMRES iterations per Newton
             iteration above which the LU is refactorised at the next step.
         lagged_lu_ilu: with ``"lagged_lu"``, each solve with the lagged LU is followed by one

@@ -64,8 +64,11 @@ from coupling.drag import (
     DRAG_LAWS,
     VOIDAGES_2D,
     DragParameters,
+    coefficient_arguments,
+    coefficient_kernel,
     drag_coefficients,
     grain_forces,
+    raise_bad_coefficient_input,
 )
 from coupling.fluid_sums import FluidReceived, PressureGradient
 from coupling.timing import Timers
@@ -527,11 +530,10 @@ class CoupledSimulation:
         v_start = v_free = st.v.copy()
         for k in range(n_sub):
             with self.timer("coupling"):
+                # c_p(u^{n+1}, v) (kept by _contact_free_speed for the first), c_p / m_p and
+                # the velocity without contacts, in one kernel
                 c = self._start_coefficient if k == 0 else None
-                if c is None:
-                    c = self._coefficients(at_new, st.v)
-                rate = np.empty_like(c)
-                v_free = self._free_velocity(h, pressure_force, c, at_new.u, v_free, rate)
+                c, rate, v_free = self._free_velocity(h, pressure_force, c, at_new, v_free)
             with self.timer("contacts"):
                 grain_stats = self.grain_solver.step(
                     h, force=pressure_force, drag_coefficient=rate, fluid_velocity=at_new.u
@@ -647,15 +649,26 @@ class CoupledSimulation:
         _response_kernel(c, powers, self.held, out)
         return out
 
-    def _free_velocity(self, h, force, coefficient, u, v, rate):
-        """The velocity a grain of velocity v would reach in a sub-step h without contacts,
-        m/s, under the drag coefficient c_p; its rate c_p / m_p into ``rate``."""
-        st = self.state
+    def _free_velocity(self, h, force, coefficient, fluid_at_grains, v):
+        """(c_p, c_p / m_p, the velocity a grain of velocity v would reach in a sub-step h
+        without contacts, m/s); c_p = ``_coefficients(fluid_at_grains, state.v)`` when
+        ``coefficient`` is None."""
+        st, at = self.state, fluid_at_grains
         gravity = np.asarray(self.scene.gravity, dtype=np.float64)
         fixed = np.zeros(0, dtype=bool) if st.fixed is None else st.fixed
         v_free = np.empty_like(st.v)
-        _free_velocity_kernel(v, h, force, st.m, gravity, coefficient, rate, u, fixed, st.v, v_free)
-        return v_free
+        rate = np.empty(st.n)
+        law, voidage, props = coefficient_arguments(self.drag_parameters)
+        d = 2.0 * st.r
+        given = coefficient is not None
+        c = coefficient if given else np.empty(st.n)
+        bad = _sub_step_kernel(
+            law, voidage, d, at.u, at.a, at.phi, at.found, props, not given, v, h, force, st.m,
+            gravity, fixed, st.v, c, rate, v_free,
+        )  # fmt: skip
+        if bad:
+            raise_bad_coefficient_input(d)
+        return c, rate, v_free
 
     def _implicit_fields(self, coefficient):
         from coupling.exchange import implicit_drag_fields
@@ -735,13 +748,18 @@ class CoupledSimulation:
         ``_advance_particles``, which sizes its sub-steps from v^n + dt f / m).
         """
         st, at = self.state, fluid_at_grains
-        self._start_coefficient = self._coefficients(at, st.v)
         fixed = np.zeros(0, dtype=bool) if st.fixed is None else st.fixed
         gravity = np.asarray(self.scene.gravity, dtype=np.float64)
-        return _contact_free_speed_kernel(
-            st.v, st.m, self.grain_volume, at.grad_p, at.found, gravity,
-            self._start_coefficient, at.u, fixed, dt,
+        law, voidage, props = coefficient_arguments(self.drag_parameters)
+        d = 2.0 * st.r
+        c = self._start_coefficient = np.empty(st.n)
+        bad, speed = _free_speed_kernel(
+            law, voidage, d, at.a, at.phi, props, st.v, st.m, self.grain_volume, at.grad_p,
+            at.found, gravity, c, at.u, fixed, dt,
         )  # fmt: skip
+        if bad:
+            raise_bad_coefficient_input(d)
+        return speed
 
     def _relocate(self) -> int:
         """Locate x^{n+1}; remove the grains found in no cell. Returns how many were removed."""
@@ -1286,6 +1304,31 @@ def _free_velocity_kernel(v, h, force, m, gravity, coefficient, rate, u, fixed, 
         for d in range(dim):
             f = force[i, d] + m[i] * gravity[d]
             out[i, d] = (v[i, d] + h * (f / m[i] + rate[i] * u[i, d])) / (1.0 + h * rate[i])
+
+
+@numba.njit(cache=True)
+def _sub_step_kernel(
+    law, voidage, d, u, a, phi, found, props, with_coefficient, v, h, force, m, gravity, fixed,
+    v_grains, c, rate, out,
+):  # fmt: skip
+    """``CoupledSimulation._free_velocity``: c_p at the grains' velocities ``v_grains`` (if
+    ``with_coefficient``; ``drag.coefficient_kernel``), then ``_free_velocity_kernel`` from
+    ``v``. Returns ``coefficient_kernel``'s flag (0 without it)."""
+    bad = 0
+    if with_coefficient:
+        bad = coefficient_kernel(law, voidage, d, u, v_grains, a, phi, found, props, c)
+    _free_velocity_kernel(v, h, force, m, gravity, c, rate, u, fixed, v_grains, out)
+    return bad
+
+
+@numba.njit(cache=True)
+def _free_speed_kernel(
+    law, voidage, d, a, phi, props, v, m, volume, grad_p, found, gravity, c, u, fixed, dt
+):  # fmt: skip
+    """c_p at v (``drag.coefficient_kernel``, into ``c``), then
+    ``_contact_free_speed_kernel``: (its flag, the speed)."""
+    bad = coefficient_kernel(law, voidage, d, u, v, a, phi, found, props, c)
+    return bad, _contact_free_speed_kernel(v, m, volume, grad_p, found, gravity, c, u, fixed, dt)
 
 
 @numba.njit(cache=True)

@@ -288,7 +288,7 @@ def grain_forces(
 
 
 @numba.njit(cache=True)
-def _coefficient_kernel(law, voidage_2d, d, u, up, a, phi, found, props, coef):
+def coefficient_kernel(law, voidage_2d, d, u, up, a, phi, found, props, coef):
     """``_forces_kernel``'s coefficient c alone (the same arithmetic, so the same bits);
     returns 1 if a located grain has phi <= 0 or a diameter <= 0, else 0."""
     n, gdim = u.shape
@@ -330,19 +330,29 @@ def drag_coefficients(
     up = np.ascontiguousarray(velocity, dtype=np.float64)
     if up.shape != (n, gdim):
         raise ValueError(f"velocity: must have shape ({n}, {gdim}) (got {up.shape})")
+    law, voidage, props = coefficient_arguments(parameters)
+    coef = np.empty(n) if out is None else out
+    bad = coefficient_kernel(
+        law, voidage, d, fluid.u, up, fluid.a, fluid.phi, fluid.found, props, coef
+    )
+    if bad:
+        raise_bad_coefficient_input(d)
+    return coef
+
+
+def coefficient_arguments(parameters: DragParameters):
+    """(law id, voidage id, properties) as ``coefficient_kernel`` takes them."""
     props = np.array(
         [parameters.rho1, parameters.rho2, parameters.mu1, parameters.mu2, parameters.clamp_width]
     )
-    coef = np.empty(n) if out is None else out
-    bad = _coefficient_kernel(
-        parameters.law_id, VOIDAGES_2D[parameters.voidage_2d], d, fluid.u, up, fluid.a,
-        fluid.phi, fluid.found, props, coef,
-    )  # fmt: skip
-    if bad:
-        if not np.all(d > 0):
-            raise ValueError("diameter: must be > 0 for every grain")
-        raise ValueError("phi: must be > 0 at every located grain (set a porosity floor > 0)")
-    return coef
+    return parameters.law_id, VOIDAGES_2D[parameters.voidage_2d], props
+
+
+def raise_bad_coefficient_input(diameter: np.ndarray):
+    """The error for a ``coefficient_kernel`` that returned 1."""
+    if not np.all(diameter > 0):
+        raise ValueError("diameter: must be > 0 for every grain")
+    raise ValueError("phi: must be > 0 at every located grain (set a porosity floor > 0)")
 
 
 def implicit_rate(coefficient: np.ndarray, mass: np.ndarray) -> np.ndarray:

@@ -43,13 +43,26 @@ class FluidAtGrains:
 
 
 def p1_dofmap(function, name: str) -> tuple[np.ndarray, int]:
-    """The P1 cell dofmap (ncells, tdim+1) and block size of ``function``, after checks."""
+    """The P1 cell dofmap (ncells, tdim+1) and block size of ``function``, after checks;
+    kept on the function space (a space's dofmap never changes; a coupled step asks for it
+    about 15 times, 2-5 us each)."""
     V = function.function_space
+    known = getattr(V, _DOFMAP_ATTRIBUTE, None)
+    if known is not None:
+        return known
     dofs = V.dofmap.list
     tdim = V.mesh.topology.dim
     if dofs.shape[1] != tdim + 1:
         raise ValueError(f"{name}: must be a P1 function ({dofs.shape[1]} dofs per cell)")
-    return np.ascontiguousarray(dofs, dtype=np.int32), V.dofmap.bs
+    result = (np.ascontiguousarray(dofs, dtype=np.int32), V.dofmap.bs)
+    try:
+        setattr(V, _DOFMAP_ATTRIBUTE, result)
+    except AttributeError:  # a space that takes no attributes: look it up every time
+        pass
+    return result
+
+
+_DOFMAP_ATTRIBUTE = "_sparge_p1_dofmap"
 
 
 @numba.njit(cache=True)

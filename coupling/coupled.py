@@ -504,18 +504,18 @@ class CoupledSimulation:
                 self._set_fluid_drag(enabled=cfg.implicit_drag)
                 from coupling.exchange import reaction_loads
 
-                sent = cfg.debt_delivery * self.debt
-                reaction_loads(location, -sent, fluid.load)  # f_n = sum_p theta d_p N_n(x_p)
+                # sent = theta d_p; the located grains' debts lose it (one kernel)
                 held = _held_anywhere(location)
-                delivered = sent[held].sum(axis=0)
-                self.debt[held] -= sent[held]
+                sent, minus_sent = np.empty_like(self.debt), np.empty_like(self.debt)
+                delivered = _send_kernel(self.debt, cfg.debt_delivery, held, sent, minus_sent)
+                reaction_loads(location, minus_sent, fluid.load)  # f_n = sum_p theta d_p N_n(x_p)
         with self.timer("fluid"):
             fluid_stats = fluid.step(dt)
         with self.timer("coupling"):
             at_new = self.fluid_at_grains = self._sample()  # u^{n+1}, G^{n+1} at x^n
             volume = self.grain_volume
-            pressure_force = -volume[:, None] * at_new.grad_p
-            pressure_force[~at_new.found] = 0.0
+            pressure_force = np.empty_like(at_new.grad_p)  # -V_p G(x_p), 0 outside
+            _pressure_force_kernel(volume, at_new.grad_p, at_new.found, pressure_force)
         # 5. grain sub-steps with the fluid frozen at (x^n, t^{n+1}); more of them when grains
         # are or become fast (``_contact_free_speed``): a contact list covers half the alert
         # distance of motion per grain step, and a grain that outruns it can cross a wall
@@ -542,20 +542,23 @@ class CoupledSimulation:
         with self.timer("coupling"):
             self.held = _held_fraction(v_start, v_free, st.v, self.held)
         with self.timer("coupling"):
-            drag_received = received / n_sub  # sub-step average of c_p (u - v_new)
-            received = drag_received + pressure_force  # F̄_p
+            # drag_received = received / n_sub, the sub-step average of c_p (u - v_new);
+            # received <- drag_received + pressure_force (F̄_p); owed = -drag_received (the
+            # drag the fluid is owed for grain p), less what it took when the drag is implicit:
+            # got = -c_p (u^{n+1}(x_p) - u_s,p) (a lumped estimate; 0 outside). One kernel.
+            implicit = two_way and cfg.implicit_drag
+            owed, got = np.empty_like(received), np.empty_like(received)
+            grain_force, got_total = _exchange_kernel(
+                received, n_sub, pressure_force, K_fluid_c if implicit else volume,
+                at_new.u, u_s if implicit else received, at_new.found, implicit, owed, got,
+            )  # fmt: skip
             fluid_force = np.zeros(self.dim)
             if two_way:
                 fluid_force += delivered
-                owed = -drag_received  # the drag the fluid is owed for grain p
                 if cfg.implicit_drag:
-                    # the fluid took -c_p (u^{n+1}(x_p) - u_s,p) for grain p (lumped estimate)
-                    got = -K_fluid_c[:, None] * (at_new.u - u_s)
-                    got[~at_new.found] = 0.0
                     drag_total = self._received.drag()  # what it took (its quadrature)
                     fluid_force += drag_total
-                    owed -= got
-                    owed += self._spread(got.sum(axis=0) - drag_total, K_fluid_c)
+                    self._spread(got_total - drag_total, K_fluid_c, held, owed)
                 if cfg.exact_exchange or not cfg.implicit_drag:
                     self.debt += owed
                 else:
@@ -564,10 +567,10 @@ class CoupledSimulation:
                     # the fluid took +V_p G^{n+1}(x_p) for grain p: no debt per grain
                     pressure_total = self._pressure.reaction(fluid.phi)
                     fluid_force += pressure_total
-                    self.debt += self._spread(-pressure_force.sum(axis=0) - pressure_total, volume)
+                    pressure_sum = _column_sums(pressure_force)
+                    self._spread(-pressure_sum - pressure_total, volume, held, self.debt)
                 else:
                     self.debt -= pressure_force
-            grain_force = received.sum(axis=0)
             self.ledger.fluid += fluid_force
             self.ledger.grains += grain_force
             removed = self._relocate()
@@ -706,16 +709,17 @@ class CoupledSimulation:
         us = self._us_grains.x.array.reshape(-1, self.dim) * share[:, None]
         fluid.grain_velocity.x.array[:] = us.ravel()
 
-    def _spread(self, total: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """``total`` (N) shared among the located grains in proportion to ``weights``, as
-        per-grain rows (zeros, and the total counted as lost, when no grain can take it)."""
-        held = _held_anywhere(self.location)
+    def _spread(self, total: np.ndarray, weights: np.ndarray, held, out) -> None:
+        """Add to the per-grain rows ``out`` ``total`` (N) shared among the located grains
+        (``held``) in proportion to ``weights`` (out += (w / sum w) total; nothing, and the
+        total counted as lost, when no grain can take it)."""
         w = np.where(held, weights, 0.0)
         s = w.sum()
         if s > 0:
-            return (w / s)[:, None] * total[None, :]
-        self.ledger.lost += total
-        return np.zeros((w.size, self.dim))
+            _spread_kernel(w, s, np.asarray(total, dtype=np.float64), out)
+        else:
+            self.ledger.lost += total
+            out += 0.0  # (as adding the zero rows did)
 
     def _grain_substeps(self, dt: float, n_sub: int, fluid_at_grains) -> int:
         """``n_sub`` or more, so that dt / n * (speed scale) stays below a quarter of the alert
@@ -1329,6 +1333,80 @@ def _free_speed_kernel(
     ``_contact_free_speed_kernel``: (its flag, the speed)."""
     bad = coefficient_kernel(law, voidage, d, u, v, a, phi, found, props, c)
     return bad, _contact_free_speed_kernel(v, m, volume, grad_p, found, gravity, c, u, fixed, dt)
+
+
+@numba.njit(cache=True)
+def _column_sums(a):
+    """a.sum(axis=0) of a C-ordered (n, k) array as NumPy forms it: row by row from a[0]
+    (checked against NumPy for 1 to 5,000 rows)."""
+    out = np.zeros(a.shape[1])
+    if a.shape[0] == 0:
+        return out
+    for d in range(a.shape[1]):
+        s = a[0, d]
+        for i in range(1, a.shape[0]):
+            s += a[i, d]
+        out[d] = s
+    return out
+
+
+@numba.njit(cache=True)
+def _send_kernel(debt, theta, held, sent, minus_sent):
+    """sent = theta debt, minus_sent = -sent, debt[held] -= sent[held]; returns
+    sent[held].sum(axis=0) (NumPy's order: row by row)."""
+    n, dim = debt.shape
+    total = np.zeros(dim)
+    first = True
+    for i in range(n):
+        for d in range(dim):
+            sent[i, d] = theta * debt[i, d]
+            minus_sent[i, d] = -sent[i, d]
+        if held[i]:
+            for d in range(dim):
+                total[d] = sent[i, d] if first else total[d] + sent[i, d]
+                debt[i, d] = debt[i, d] - sent[i, d]
+            first = False
+    return total
+
+
+@numba.njit(cache=True)
+def _pressure_force_kernel(volume, grad_p, found, out):
+    """out = -V_p G(x_p) (``-volume[:, None] * grad_p``), 0 where not found."""
+    n, dim = grad_p.shape
+    for i in range(n):
+        for d in range(dim):
+            out[i, d] = (-volume[i]) * grad_p[i, d] if found[i] else 0.0
+
+
+@numba.njit(cache=True)
+def _exchange_kernel(received, n_sub, pressure_force, K, u, u_s, found, implicit, owed, got):
+    """The end of a coupled step's exchange, with NumPy's arithmetic: drag = received /
+    n_sub; received <- drag + pressure_force; owed = -drag, less got = (-K) (u - u_s) (0 where
+    not found) if ``implicit`` (got = 0 else). Returns (received.sum(axis=0), got.sum(axis=0))
+    in NumPy's order."""
+    n, dim = received.shape
+    for i in range(n):
+        for d in range(dim):
+            drag = received[i, d] / n_sub
+            received[i, d] = drag + pressure_force[i, d]
+            if implicit:
+                g = (-K[i]) * (u[i, d] - u_s[i, d]) if found[i] else 0.0
+                got[i, d] = g
+                owed[i, d] = -drag - g
+            else:
+                got[i, d] = 0.0
+                owed[i, d] = -drag
+    return _column_sums(received), _column_sums(got)
+
+
+@numba.njit(cache=True)
+def _spread_kernel(w, s, total, out):
+    """out += (w / s)[:, None] * total[None, :]."""
+    n, dim = out.shape
+    for i in range(n):
+        share = w[i] / s
+        for d in range(dim):
+            out[i, d] += share * total[d]
 
 
 @numba.njit(cache=True)

@@ -597,14 +597,15 @@ class CoupledSimulation:
         )
 
     def _sample(self):
-        from coupling.sample import FluidAtGrains, sample_field, sample_fluid
+        from coupling.sample import sample_fluid
 
         fluid = self.fluid
         a = fluid.a if fluid.a is not None else self._ones
         phi = fluid.phi if self.config.two_way else self._ones
-        raw = sample_fluid(self.locator, self.location, v=fluid.v, p=fluid.p, a=a, phi=phi)
-        grad_p = sample_field(self.locator, self.location, self._pressure.update())
-        return FluidAtGrains(v=raw.v, u=raw.u, grad_p=grad_p, a=raw.a, phi=raw.phi, found=raw.found)
+        G = self._pressure.update()  # grad p: G sampled in sample_fluid's pass
+        return sample_fluid(
+            self.locator, self.location, v=fluid.v, p=fluid.p, a=a, phi=phi, gradient=G
+        )
 
     def _forces(self, fluid_at_grains, velocity):
         return grain_forces(
@@ -692,7 +693,7 @@ class CoupledSimulation:
         if not enabled:
             self._K_grains.x.array[:] = 0.0
             self._us_grains.x.array[:] = 0.0
-        K_total = self._K_grains.x.array.copy()  # Q numbering
+        K_total = self._K_grains.x.array  # Q numbering
         if self._K_wall is not None:
             from coupling.exchange import hele_shaw_coefficient
 
@@ -700,14 +701,12 @@ class CoupledSimulation:
             hele_shaw_coefficient(
                 self.drag_parameters, self.config.hele_shaw_gap, a, fluid.phi, self._K_wall
             )
-            K_total += self._K_wall.x.array
-        fluid.drag.x.array[:] = K_total
-        # u_s = K_g u_s,g / (K_g + K_w), node by node in V's numbering
-        share = np.divide(
-            self._K_grains.x.array, K_total, out=np.zeros_like(K_total), where=K_total > 0
-        )[self._q_of_v]
-        us = self._us_grains.x.array.reshape(-1, self.dim) * share[:, None]
-        fluid.grain_velocity.x.array[:] = us.ravel()
+            K_total = K_total + self._K_wall.x.array
+        # fluid.drag = K_total; u_s = K_g u_s,g / (K_g + K_w), node by node in V's numbering
+        _fluid_drag_kernel(
+            self._K_grains.x.array, K_total, self._us_grains.x.array, self._q_of_v,
+            fluid.drag.x.array, fluid.grain_velocity.x.array,
+        )  # fmt: skip
 
     def _spread(self, total: np.ndarray, weights: np.ndarray, held, out) -> None:
         """Add to the per-grain rows ``out`` ``total`` (N) shared among the located grains
@@ -1333,6 +1332,20 @@ def _free_speed_kernel(
     ``_contact_free_speed_kernel``: (its flag, the speed)."""
     bad = coefficient_kernel(law, voidage, d, u, v, a, phi, found, props, c)
     return bad, _contact_free_speed_kernel(v, m, volume, grad_p, found, gravity, c, u, fixed, dt)
+
+
+@numba.njit(cache=True)
+def _fluid_drag_kernel(K_grains, K_total, us_grains, q_of_v, drag, grain_velocity):
+    """drag = K_total; grain_velocity = us_grains K_g / K_total (0 where K_total is not > 0)
+    at the Q node q_of_v[v] of each V node v, as ``_set_fluid_drag``'s NumPy did."""
+    for q in range(K_total.shape[0]):
+        drag[q] = K_total[q]
+    dim = us_grains.shape[0] // q_of_v.shape[0]
+    for v in range(q_of_v.shape[0]):
+        q = q_of_v[v]
+        share = K_grains[q] / K_total[q] if K_total[q] > 0 else 0.0
+        for d in range(dim):
+            grain_velocity[dim * v + d] = us_grains[dim * v + d] * share
 
 
 @numba.njit(cache=True)

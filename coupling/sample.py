@@ -177,12 +177,17 @@ def sample_gradient(locator: GrainLocator, location: GrainLocation, function) ->
     return _combine(locator.comm, out)
 
 
-def sample_fluid(locator: GrainLocator, location: GrainLocation, *, v, p, a, phi) -> FluidAtGrains:
+def sample_fluid(
+    locator: GrainLocator, location: GrainLocation, *, v, p, a, phi, gradient=None
+) -> FluidAtGrains:
     """Superficial and interstitial velocity, pressure gradient, concentration and porosity of
     the fluid at every grain centre (one sum-allreduce per field under MPI). Collective.
 
     Args: P1 Functions ``v`` (vector, m/s), ``p`` (Pa), ``a`` (1), ``phi`` (1) on the mesh of
-    ``locator``. Their ghost values are updated here (``scatter_forward``).
+    ``locator``; ``gradient``: a vector P1 Function whose values at the grains are taken as
+    the pressure gradient instead of the cell gradient of ``p`` (as ``sample_field`` samples
+    it: the same bits, in the same pass). Their ghost values are updated here
+    (``scatter_forward``).
     """
     d = locator.tdim
     vd, vbs = p1_dofmap(v, "v")
@@ -194,7 +199,11 @@ def sample_fluid(locator: GrainLocator, location: GrainLocation, *, v, p, a, phi
         maps[name], bs = p1_dofmap(f, name)
         if bs != 1:
             raise ValueError(f"{name}: must be a scalar P1 function (got block size {bs})")
-    for f in (v, p, a, phi):
+    if gradient is not None:
+        gd, gbs = p1_dofmap(gradient, "gradient")
+        if gbs != d:
+            raise ValueError(f"gradient: must be a vector P1 function of size {d} (got {gbs})")
+    for f in (v, p, a, phi) if gradient is None else (v, p, a, phi, gradient):
         f.x.scatter_forward()
     n = location.num_grains
     res = {"v": np.empty((n, d)), "u": np.empty((n, d)), "grad_p": np.empty((n, d))}
@@ -203,6 +212,9 @@ def sample_fluid(locator: GrainLocator, location: GrainLocation, *, v, p, a, phi
         location.cells, location.weights, locator.inverse_map, vd, v.x.array, maps["p"],
         p.x.array, maps["a"], a.x.array, maps["phi"], phi.x.array, *res.values(),
     )  # fmt: skip
+    if gradient is not None:
+        res["grad_p"][:] = 0.0
+        _sample_kernel(location.cells, location.weights, gd, d, gradient.x.array, res["grad_p"], 0)
     for values in res.values():
         _combine(locator.comm, values)
     found = np.ones(n, dtype=bool)

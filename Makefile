@@ -41,10 +41,10 @@ format: $(VENV)/.sparge-installed
 bench: $(VENV)/.sparge-installed
 	for b in bench/*.py; do case $$b in bench/migflow_*) continue;; esac; $(PY) $$b || exit 1; done
 
-# the coupled step against MigFlow 1.4 (about 6 min; bench/results/coupled_step_single_best.json)
+# the coupled step against MigFlow 1.4 (about 10 min; bench/results/coupled_step_single_best.json)
 bench-coupled: $(VENV)/.sparge-installed
-	$(PY) bench/coupled_step.py --newton single --linear depot=lagged_petsc_lu,bubbling_bed=lagged_lu \
-		--ksp-rtol 1e-3 --rounds 3 --out bench/results/coupled_step_single_best.json
+	$(PY) bench/coupled_step.py --newton single --linear lagged_petsc_lu \
+		--ksp-rtol 1e-3 --rounds 5 --out bench/results/coupled_step_single_best.json
 
 fresh-clone-check:
 	bash scripts/fresh_clone_check.sh

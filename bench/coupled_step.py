@@ -30,7 +30,8 @@ Each round builds each scene afresh, takes 2 untimed warm-up steps (numba and fo
 included; the kernels those steps do not reach are loaded too) and N timed ones, first in
 sparge, then in MigFlow (each code single-threaded); the JSON (default
 bench/results/coupled_step.json) has per scene every round's ms per step (wall and CPU time of
-the process, total and split), the medians over the rounds, the medians of the per-round
+the process, total and split), the medians over the rounds, each code's fastest round and the
+ratio of the fastest rounds, the per-round total ratios, the medians of the per-round
 CPU-time ratios sparge / MigFlow, the load averages, and MigFlow's published numbers
 (REFERENCES.md, labelled: not measured in this run). MigFlow's venv (bench/.migflow-venv) is
 found or created as bench/fluid_step.py does; without it the comparison is skipped with a
@@ -301,6 +302,9 @@ def summarise(rounds: list[dict]) -> dict:
             kind: {k: _median([r[code][kind][k] for r in rounds]) for k in rounds[0][code][kind]}
             for kind in ("ms_per_step", "cpu_ms_per_step")
         }
+        # each code's least contended round (the machine is shared: rounds swing by 1.5-2x)
+        fastest = min(rounds, key=lambda r: r[code]["cpu_ms_per_step"]["total"])
+        out[code]["fastest_round_cpu_ms_per_step"] = fastest[code]["cpu_ms_per_step"]
     for code in list(out):
         if code == "sparge":
             continue
@@ -310,6 +314,17 @@ def summarise(rounds: list[dict]) -> dict:
                 for k in ("total", *TIMERS)
                 if all(r[code][kind].get(k, 0.0) > 0 for r in rounds)
             }
+        best, theirs = (
+            out["sparge"]["fastest_round_cpu_ms_per_step"],
+            out[code]["fastest_round_cpu_ms_per_step"],
+        )
+        out[f"ratio_fastest_rounds_cpu_sparge_over_{code}"] = {
+            k: best[k] / theirs[k] for k in ("total", *TIMERS) if theirs.get(k, 0.0) > 0
+        }
+        out[f"ratio_cpu_total_per_round_sparge_over_{code}"] = [
+            r["sparge"]["cpu_ms_per_step"]["total"] / r[code]["cpu_ms_per_step"]["total"]
+            for r in rounds
+        ]
     return out
 
 

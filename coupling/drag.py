@@ -185,12 +185,27 @@ def drag_coefficient(law, gdim, d, phi, rho, mu, wnorm):
 
 
 @numba.njit(cache=True)
+def _grain_drag(law, hoomans, d, u, up, a, phi, props, i):
+    """Grain i's drag coefficient c, and the mixture density, viscosity, voidage and slip |w|
+    it was taken with (``props``: rho1, rho2, mu1, mu2, the clamp width)."""
+    gdim = u.shape[1]
+    A = smooth_clamp01(a[i], props[4])
+    rho = A * props[0] + (1.0 - A) * props[1]
+    mu = A * props[2] + (1.0 - A) * props[3]
+    w2 = 0.0
+    for k in range(gdim):
+        w2 += (u[i, k] - up[i, k]) ** 2
+    wnorm = np.sqrt(w2)
+    voidage = hoomans_porosity(phi[i]) if hoomans else phi[i]
+    return drag_coefficient(law, gdim, d[i], voidage, rho, mu, wnorm), rho, mu, voidage, wnorm
+
+
+@numba.njit(cache=True)
 def _forces_kernel(
     law, voidage_2d, d, volume, u, up, grad_p, a, phi, found, props, drag, pressure, coef, rho_g,
     mu_g, re_g,
 ):  # fmt: skip
     n, gdim = u.shape
-    rho1, rho2, mu1, mu2, width = props[0], props[1], props[2], props[3], props[4]
     hoomans = gdim == 2 and voidage_2d == VOIDAGE_HOOMANS
     for i in range(n):
         if not found[i]:
@@ -198,15 +213,7 @@ def _forces_kernel(
             for k in range(gdim):
                 drag[i, k] = pressure[i, k] = 0.0
             continue
-        A = smooth_clamp01(a[i], width)
-        rho = A * rho1 + (1.0 - A) * rho2
-        mu = A * mu1 + (1.0 - A) * mu2
-        w2 = 0.0
-        for k in range(gdim):
-            w2 += (u[i, k] - up[i, k]) ** 2
-        wnorm = np.sqrt(w2)
-        voidage = hoomans_porosity(phi[i]) if hoomans else phi[i]
-        c = drag_coefficient(law, gdim, d[i], voidage, rho, mu, wnorm)
+        c, rho, mu, voidage, wnorm = _grain_drag(law, hoomans, d, u, up, a, phi, props, i)
         coef[i] = c
         rho_g[i], mu_g[i] = rho, mu
         re_g[i] = rho * d[i] * voidage * wnorm / mu
@@ -292,7 +299,6 @@ def coefficient_kernel(law, voidage_2d, d, u, up, a, phi, found, props, coef):
     """``_forces_kernel``'s coefficient c alone (the same arithmetic, so the same bits);
     returns 1 if a located grain has phi <= 0 or a diameter <= 0, else 0."""
     n, gdim = u.shape
-    rho1, rho2, mu1, mu2, width = props[0], props[1], props[2], props[3], props[4]
     hoomans = gdim == 2 and voidage_2d == VOIDAGE_HOOMANS
     bad = 0
     for i in range(n):
@@ -303,15 +309,7 @@ def coefficient_kernel(law, voidage_2d, d, u, up, a, phi, found, props, coef):
             continue
         if phi[i] <= 0.0:
             bad = 1
-        A = smooth_clamp01(a[i], width)
-        rho = A * rho1 + (1.0 - A) * rho2
-        mu = A * mu1 + (1.0 - A) * mu2
-        w2 = 0.0
-        for k in range(gdim):
-            w2 += (u[i, k] - up[i, k]) ** 2
-        wnorm = np.sqrt(w2)
-        voidage = hoomans_porosity(phi[i]) if hoomans else phi[i]
-        coef[i] = drag_coefficient(law, gdim, d[i], voidage, rho, mu, wnorm)
+        coef[i] = _grain_drag(law, hoomans, d, u, up, a, phi, props, i)[0]
     return bad
 
 

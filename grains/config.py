@@ -62,14 +62,22 @@ class GaussSeidelConfig:
 
     ``tolerance`` (m/s): the sweep stops when no contact changed its relative velocity by more
     than this. ``max_iterations``: the cap on full sweeps; hitting it is counted and logged.
+    ``relaxation``: the over-relaxation omega of the sweeps over the loaded contacts between
+    two full sweeps (disks only; grains/gauss_seidel.py): it changes how fast the iteration
+    gets there, not the stopping rule (full sweeps are plain) nor the fixed point; 1 is plain
+    Gauss-Seidel. 1.4: the bubbling bed's late plug (bench/bubbling_bed_late.py) needed
+    0.59x the sweeps of omega = 1 over 21 sub-steps of step 80, the bench window (step 30)
+    0.64x; 1.6 hit the cap there.
     """
 
     tolerance: float = 1e-6
     max_iterations: int = 5000
+    relaxation: float = 1.4
 
     def __post_init__(self):
         _check("tolerance", self.tolerance > 0, "> 0", self.tolerance)
         _check("max_iterations", self.max_iterations >= 1, ">= 1", self.max_iterations)
+        _check("relaxation", 0 < self.relaxation < 2, "in (0, 2)", self.relaxation)
 
 
 @dataclass(frozen=True)

@@ -28,12 +28,15 @@ velocity [m/s]). While it is ``tol`` or more:
      onto pn >= 0 and the friction cone (Gauss–Seidel alone needs O(layers^2) sweeps to carry
      a load through a deep bed, CG O(layers) iterations);
   2. those contacts are swept on their own until none of them changes by ``tol`` (at most
-     ACTIVE_SWEEPS times);
+     ACTIVE_SWEEPS times), for disks over-relaxed by ``relaxation`` (omega, projected SOR:
+     pn <- max(0, pn - omega m_n (u_n + gap/dt)), pt <- proj(pt - omega m_t u_t); the same
+     fixed points as omega = 1) until half the cap, plainly after it;
   3. a full sweep again.
 The iteration stops after a full sweep with a residual below ``tol``, or after ``max_iter``
-sweeps of either kind (the cap). The answer is whatever the sweeps accept: step 1 only gives
-them a better start. Returns (sweeps, residual of the last full sweep, local solves, CG
-iterations).
+sweeps of either kind (the cap). The answer is whatever the sweeps accept: steps 1 and 2 only
+give them a better start, and the full sweeps that measure the residual are never relaxed,
+so the stopping rule is the one of omega = 1. Returns (sweeps, residual of the last full
+sweep, local solves, CG iterations).
 
 The local solve is written out inside the sweep loops: as a separate numba function it was
 not inlined, and each call passed both arrays as 17 words on the stack (the same bits written
@@ -111,14 +114,19 @@ def warm_start(B, C, ci, cj):
 
 
 @numba.njit(cache=True)
-def _sweep_2d(B, C, ci, cj, contacts, count):
+def _sweep_2d(B, C, ci, cj, contacts, count, relax):
     """One local solve of each of ``contacts[:count]`` in that order; the largest change of a
     contact's relative velocity [m/s], measured as |dp| (w_i + w_j) (= |dp| / m, no
     division). Each row is read once and written once (not at all when the impulses do not
     change: an open candidate), the projections are selects (the friction clamp as two
     one-sided selects: as one nested conditional LLVM made it two data-dependent branches;
     the same bits, 3 % off the depot's Gauss-Seidel time). The indices are unsigned, so
-    numba emits no negative-index wraparound on the body reads (the same bits)."""
+    numba emits no negative-index wraparound on the body reads (the same bits).
+
+    ``relax`` (omega) over-relaxes the local solve: pn <- max(0, pn - omega m_n (u_n +
+    gap/dt)), pt <- proj(pt - omega m_t u_t), the projected SOR step, whose fixed points are
+    those of omega = 1 (the contact conditions) for any omega > 0; omega = 1 is the plain
+    local solve, bit for bit (1.0 * m_n = m_n)."""
     res = 0.0
     for e in range(count):
         k = np.uint64(contacts[e])
@@ -142,10 +150,10 @@ def _sweep_2d(B, C, ci, cj, contacts, count):
         ut = dvy * nx - dvx * ny - (si + sj)
         pn0 = C[k, 6]
         pt0 = C[k, 7]
-        pn = pn0 - C[k, 3] * (un + C[k, 2])
+        pn = pn0 - (relax * C[k, 3]) * (un + C[k, 2])
         pn = 0.0 if pn < 0.0 else pn
         lim = C[k, 5] * pn
-        pt = pt0 - C[k, 4] * ut
+        pt = pt0 - (relax * C[k, 4]) * ut
         pt = lim if pt > lim else pt
         pt = -lim if pt < -lim else pt
         dpn = pn - pn0
@@ -240,7 +248,15 @@ def _sweep_3d(B, C, ci, cj, contacts, count):
 def _sweep(B, C, ci, cj, dim, contacts, count):
     """Solve ``contacts[:count]`` once in that order; the largest change [m/s]."""
     if dim == 2:
-        return _sweep_2d(B, C, ci, cj, contacts, count)
+        return _sweep_2d(B, C, ci, cj, contacts, count, 1.0)
+    return _sweep_3d(B, C, ci, cj, contacts, count)
+
+
+@numba.njit(cache=True)
+def _sweep_relaxed(B, C, ci, cj, dim, contacts, count, relax):
+    """``_sweep`` with the local solves over-relaxed by ``relax`` (disks; spheres: plain)."""
+    if dim == 2:
+        return _sweep_2d(B, C, ci, cj, contacts, count, relax)
     return _sweep_3d(B, C, ci, cj, contacts, count)
 
 
@@ -575,7 +591,7 @@ def _normal_start_2d(B, C, ci, cj, active, count):
 
 
 @numba.njit(cache=True)
-def _iterate(B, C, ci, cj, tol, max_iter, dim):
+def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation):
     nc = C.shape[0]
     col_mn = dim + 1
     col_pn = dim + 4
@@ -622,10 +638,13 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim):
                     for c in range(col_pn, ncol):
                         C[active[e], c] = p_saved[e, c - col_pn]
                 use_cg = False
+        # over-relaxed (disks), until half the cap: past it, plain sweeps (omega = 1) as a
+        # fallback should the relaxation ever keep a solve from converging
+        relax = relaxation if 2 * sweeps < max_iter else 1.0
         for _ in range(ACTIVE_SWEEPS):
             if sweeps >= max_iter:
                 break
-            sub = _sweep(B, C, ci, cj, dim, active, count)
+            sub = _sweep_relaxed(B, C, ci, cj, dim, active, count, relax)
             sweeps += 1
             solves += count
             if sub < tol:
@@ -634,14 +653,16 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim):
 
 
 @numba.njit(cache=True)
-def gauss_seidel_2d(B, C, ci, cj, tol, max_iter):
-    """Warm start from the impulses in ``C``, then sweep (see the module docstring)."""
+def gauss_seidel_2d(B, C, ci, cj, tol, max_iter, relaxation=1.0):
+    """Warm start from the impulses in ``C``, then sweep (see the module docstring);
+    ``relaxation``: omega of the sweeps over the loaded contacts."""
     warm_start(B, C, ci, cj)
-    return _iterate(B, C, ci, cj, tol, max_iter, 2)
+    return _iterate(B, C, ci, cj, tol, max_iter, 2, relaxation)
 
 
 @numba.njit(cache=True)
-def gauss_seidel_3d(B, C, ci, cj, tol, max_iter):
-    """Warm start from the impulses in ``C``, then sweep (see the module docstring)."""
+def gauss_seidel_3d(B, C, ci, cj, tol, max_iter, relaxation=1.0):
+    """Warm start from the impulses in ``C``, then sweep (see the module docstring);
+    ``relaxation`` has no effect on spheres (plain sweeps)."""
     warm_start(B, C, ci, cj)
-    return _iterate(B, C, ci, cj, tol, max_iter, 3)
+    return _iterate(B, C, ci, cj, tol, max_iter, 3, relaxation)

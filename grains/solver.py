@@ -96,6 +96,7 @@ class GrainSolver:
         self.alert = float(alert)
         self.tolerance = config.gauss_seidel.tolerance
         self.max_iterations = config.gauss_seidel.max_iterations
+        self.relaxation = config.gauss_seidel.relaxation
         self.cap_hits = 0
         self.steps = 0
         n, nw = state.n, self.walls.count
@@ -256,8 +257,9 @@ class GrainSolver:
         t3, c3 = time.perf_counter(), time.thread_time()
         sweep = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
         iterations, residual, solves, cg_iterations = sweep(
-            self._B, self._C, self._ci, self._cj, self.tolerance, self.max_iterations
-        )
+            self._B, self._C, self._ci, self._cj, self.tolerance, self.max_iterations,
+            self.relaxation,
+        )  # fmt: skip
         t4, c4 = time.perf_counter(), time.thread_time()
         active = finish_step(
             self.order, st.r, self._B, st.v, omega, st.x, st.angle if dim == 2 else self._empty1,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from grains.config import ContactConfig, GaussSeidelConfig, GrainsConfig
-from grains.gauss_seidel import gauss_seidel_2d, gauss_seidel_3d
+from grains.gauss_seidel import full_sweep, gauss_seidel_2d, gauss_seidel_3d
 from grains.solver import GrainSolver
 from grains.state import GrainState
 from grains.walls import Walls
@@ -198,10 +198,12 @@ def test_one_sweep_equals_reference(dim, seed, friction):
     np.testing.assert_allclose(pt_num, pt_ref, rtol=1e-12, atol=1e-12 * pn_ref.max())
 
 
+@pytest.mark.parametrize("relaxation", [1.0, 1.4])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_converged_frictionless_equals_reference_fixed_point(dim):
+def test_converged_frictionless_equals_reference_fixed_point(dim, relaxation):
     """Frictionless: the velocities of the contact problem are unique, so the sweep
-    iteration and plain sweeps repeated to convergence must agree."""
+    iteration (its loaded-contact sweeps over-relaxed or not) and plain sweeps repeated to
+    convergence must agree."""
     dt = 1e-4
     solver = prepared(dim, 5, 0.0, dt, n=16)
     v, w, r, inv_m, inv_i, contacts = unpack(solver)
@@ -215,7 +217,8 @@ def test_converged_frictionless_equals_reference_fixed_point(dim):
         if np.abs(v - before).max() < 1e-13:
             break
     kernel = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
-    sweeps, res, solves, cg = kernel(solver._B, solver._C, solver._ci, solver._cj, 1e-10, 100000)
+    B, C, ci, cj = solver._B, solver._C, solver._ci, solver._cj
+    sweeps, res, solves, cg = kernel(B, C, ci, cj, 1e-10, 100000, relaxation)
     assert res < 1e-10
     v2, *_ = unpack(solver)
     np.testing.assert_allclose(v2, v, rtol=0, atol=1e-8)
@@ -244,3 +247,26 @@ def test_deep_column_converges_in_few_sweeps(dim):
     # the floor carries the whole column's weight
     pn = solver.contacts().pn
     assert abs(pn.max() / dt - n * st.m[0] * 9.81) < 1e-6 * n * st.m[0] * 9.81
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_relaxed_iteration_stops_at_a_plain_sweep_fixed_point(seed):
+    """With friction and an over-relaxation, the answer the iteration accepts is one that a
+    further plain sweep (omega = 1) changes by less than the tolerance, as without it, and
+    it takes no more sweeps on this pile than plain Gauss-Seidel."""
+    dt, tol = 1e-4, 1e-8
+    counts = {}
+    for relaxation in (1.0, 1.4):
+        solver = prepared(2, seed, 0.4, dt)
+        B, C, ci, cj = solver._B, solver._C, solver._ci, solver._cj
+        sweeps, res, solves, cg = gauss_seidel_2d(B, C, ci, cj, tol, 100000, relaxation)
+        assert res < tol
+        assert full_sweep(B, C, ci, cj, 2) < tol
+        counts[relaxation] = sweeps
+    assert counts[1.4] <= counts[1.0], counts
+
+
+@pytest.mark.parametrize("relaxation", [0.0, 2.0, -1.0])
+def test_relaxation_outside_zero_two_is_refused(relaxation):
+    with pytest.raises(ValueError, match="relaxation"):
+        GaussSeidelConfig(relaxation=relaxation)

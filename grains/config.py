@@ -64,15 +64,20 @@ class GaussSeidelConfig:
     than this. ``max_iterations``: the cap on full sweeps; hitting it is counted and logged.
     ``relaxation``: the over-relaxation omega of the sweeps over the loaded contacts between
     two full sweeps (disks only; grains/gauss_seidel.py): it changes how fast the iteration
-    gets there, not the stopping rule (full sweeps are plain) nor the fixed point; 1 is plain
-    Gauss-Seidel. 1.4: the bubbling bed's late plug (bench/bubbling_bed_late.py) needed
-    0.59x the sweeps of omega = 1 over 21 sub-steps of step 80, the bench window (step 30)
-    0.64x; 1.6 hit the cap there.
+    gets there, not the stopping rule (full sweeps are plain) nor the fixed point; 1 (the
+    default) is plain Gauss-Seidel, bit for bit. 1.4: the bubbling bed's late plug
+    (bench/bubbling_bed_late.py) needed 0.59x the sweeps of omega = 1 over the 21 sub-steps
+    of step 80, 0.83x over the 25 of step 90, 0.64x at step 30 of the bench window; 1.6 hit
+    the cap there. Not the default: where the cap stops most solves (the air-injection demo:
+    200 sweeps, 659 of 803 grain steps at the cap to 1.6 s with omega = 1, 414 with 1.4),
+    the capped answer, and so the motion, changes (the grains moved 0.068 instead of 0.142
+    diameters on average, and tests/test_air_injection_physics.py's gas had not left the bed
+    by 1.6 s).
     """
 
     tolerance: float = 1e-6
     max_iterations: int = 5000
-    relaxation: float = 1.4
+    relaxation: float = 1.0
 
     def __post_init__(self):
         _check("tolerance", self.tolerance > 0, "> 0", self.tolerance)

@@ -30,7 +30,8 @@ velocity [m/s]). While it is ``tol`` or more:
   2. those contacts are swept on their own until none of them changes by ``tol`` (at most
      ACTIVE_SWEEPS times), for disks over-relaxed by ``relaxation`` (omega, projected SOR:
      pn <- max(0, pn - omega m_n (u_n + gap/dt)), pt <- proj(pt - omega m_t u_t); the same
-     fixed points as omega = 1) until half the cap, plainly after it;
+     fixed points as omega = 1) until half the cap, plainly after it; a relaxed change is
+     omega times the plain step, so those sweeps stop below omega ``tol``;
   3. a full sweep again.
 The iteration stops after a full sweep with a residual below ``tol``, or after ``max_iter``
 sweeps of either kind (the cap). The answer is whatever the sweeps accept: steps 1 and 2 only
@@ -647,7 +648,8 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation):
             sub = _sweep_relaxed(B, C, ci, cj, dim, active, count, relax)
             sweeps += 1
             solves += count
-            if sub < tol:
+            # a relaxed change is omega times the plain step: stop where that is below tol
+            if sub < relax * tol:
                 break
     return sweeps, res, solves, cg
 

@@ -137,10 +137,13 @@ def bubbling_bed(quick: bool):
             solver=SOLVER["config"],
             stabilisation=Stabilisation(drag_in_tau=True),
         ),
+        # over-relaxed sweeps over the loaded contacts (GaussSeidelConfig.relaxation; the full
+        # sweeps that decide convergence stay plain): once the gas lifts the bed as a plug
+        # (steps 50-100) they take 0.60-0.67x the contacts' time (bench/bubbling_bed_late.py)
         grains=GrainsConfig(
             materials=(Material("glass", rho_p),),
             contact=ContactConfig(friction=0.3),
-            gauss_seidel=GaussSeidelConfig(tolerance=1e-4 * r / 1e-3),
+            gauss_seidel=GaussSeidelConfig(tolerance=1e-4 * r / 1e-3, relaxation=1.4),
         ),
         # exact_exchange off, as the dense-bed demos (fluidized_bed, air_injection) set it, and
         # as MigFlow, which carries no momentum difference over: with the difference carried

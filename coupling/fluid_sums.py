@@ -6,8 +6,8 @@
 Both were one vector assembly (and one coefficient packing) per call, three a coupled step:
 about 9 ms of the bubbling bed's 11.5 ms of coupling (10.6k nodes). The projection is linear in
 the fluid's P1 pressure, so it is a product with a matrix assembled once, and the pressure
-reaction's total follows from it; the drag's total needs only its integral over the domain, one
-pass over the cells into one value per cell.
+reaction's total follows from it; the drag's total needs only its integral over the domain: one
+numba pass over the cells with the fluid's quadrature.
 """
 
 import dolfinx

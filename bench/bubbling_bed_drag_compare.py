@@ -94,34 +94,7 @@ def migflow_side(steps: int, msh: str, out: str, inflow: str) -> None:
     bottom, on MigFlow's velocity unknown) or "over_phi" (1.71 / phi(x) there, phi the nodal
     porosity interpolated along the bottom: the same superficial inflow as sparge's)."""
     import migflow_bubbling_bed
-    from migflow import fluid
     from migflow_timing import StepTimer
-
-    if inflow == "over_phi":
-        strong, weak = fluid.FluidProblem.set_strong_boundary, fluid.FluidProblem.set_open_boundary
-
-        def over_phi(problem):
-            def value(x):
-                X = problem.coordinates()
-                bottom = np.flatnonzero(np.abs(X[:, 1]) < 1e-9)
-                order = bottom[np.argsort(X[bottom, 0])]
-                phi = np.interp(x[:, 0], X[order, 0], problem.porosity()[order, 0])
-                return V_IN / phi
-
-            return value
-
-        def set_strong(self, tag, **kw):
-            if tag == "bottom":
-                kw["velocity"] = [0.0, over_phi(self)]
-            return strong(self, tag, **kw)
-
-        def set_open(self, tag, **kw):
-            if tag == "bottom":
-                kw["velocity"] = [0.0, over_phi(self)]
-            return weak(self, tag, **kw)
-
-        fluid.FluidProblem.set_strong_boundary = set_strong
-        fluid.FluidProblem.set_open_boundary = set_open
 
     dump: dict[str, list] = {}
 
@@ -169,6 +142,8 @@ def migflow_side(steps: int, msh: str, out: str, inflow: str) -> None:
 
     migflow_bubbling_bed.StepTimer = Recorder
     sys.argv = [sys.argv[0], str(steps), "--msh", msh]
+    if inflow == "over_phi":
+        sys.argv += ["--inflow", "over_phi"]
     migflow_bubbling_bed.main()
 
 

@@ -2,7 +2,7 @@
 prints JSON.
 
     MKL_NUM_THREADS=1 bench/.migflow-venv/bin/python bench/migflow_bubbling_bed.py STEPS \
-        [--msh FILE.msh] [--volume-ratio 1.0]
+        [--msh FILE.msh] [--volume-ratio 1.0] [--inflow example|over_phi]
 
 The scene of bench/coupled_step.py's ``bubbling_bed`` (which is the example's, input index 2):
 3,819 glass disks of 1 mm (2500 kg/m^3) in a hexagonal packing with gaps r (the grains sorted
@@ -68,11 +68,34 @@ def example_mesh(height, width, nozzle, lc, origin):
     gmsh.model.mesh.generate(2)
 
 
+def superficial_inflow(problem, v_b):
+    """The bottom's velocity v_b / phi(x) for MigFlow's (interstitial) unknown, phi the nodal
+    porosity interpolated along the bottom at each call: the superficial inflow v_b of sparge's
+    scene (bench/bubbling_bed_drag_compare.py)."""
+
+    def value(x):
+        X = problem.coordinates()
+        bottom = np.flatnonzero(np.abs(X[:, 1]) < 1e-9)
+        order = bottom[np.argsort(X[bottom, 0])]
+        phi = np.interp(x[:, 0], X[order, 0], problem.porosity()[order, 0])
+        return v_b / phi
+
+    return value
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("steps", type=int, nargs="?", default=20)
     ap.add_argument("--msh", default=None, help="mesh file (sparge's); default: the example's")
     ap.add_argument("--volume-ratio", type=float, default=1.0)
+    ap.add_argument(
+        "--inflow",
+        choices=("example", "over_phi"),
+        default="example",
+        help="example: 1.71 m/s on MigFlow's velocity unknown at the bottom (its example, half "
+        "sparge's gas flux); over_phi: 1.71 / phi(x), phi the porosity along the bottom (sparge's "
+        "superficial inflow)",
+    )
     args = ap.parse_args()
     height, width, nozzle, lc = 25 * CM, 8 * CM, 1.3 * CM, 0.15 * CM
     origin = np.array([-width / 2, 0.0])
@@ -103,11 +126,12 @@ def main():
         2, g, mu, rho, volume_drag=12 * mu / depth**2, density_element=b"triangle_p1"
     )
     f.load_msh(None)
-    f.set_open_boundary("bottom", velocity=[0, v_b])
+    inflow = v_b if args.inflow == "example" else superficial_inflow(f, v_b)
+    f.set_open_boundary("bottom", velocity=[0, inflow])
     f.set_open_boundary("top", pressure=0)
     f.set_wall_boundary("nozzle")
     f.set_wall_boundary(["left", "right"])
-    f.set_strong_boundary("bottom", velocity=[0, v_b])
+    f.set_strong_boundary("bottom", velocity=[0, inflow])
     f.set_strong_boundary("nozzle", velocity=[0, 0])
     dt = 1e-3
     weight = g * (np.pi * p.r() ** 2 * rho_p)
@@ -137,6 +161,7 @@ def main():
         "mesh_nodes": nodes,
         "mesh": args.msh or "the example's (gmsh Mesh.Algorithm 2, lc 1.5 mm)",
         "volume_ratio": args.volume_ratio,
+        "inflow": args.inflow,
         **timing,
         "grain_max_speed": float(np.abs(p.velocity()).max()),
         "note": "MigFlow 1.4 live, same machine and invocation, MKL_NUM_THREADS=1, no heat",

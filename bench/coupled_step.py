@@ -18,6 +18,7 @@ Two scenes shaped like MigFlow 1.4's examples (REFERENCES.md, "MigFlow 1.4 timin
 
     python bench/coupled_step.py [--quick] [--steps N] [--rounds R] [--scenes depot,bubbling_bed]
                                  [--migflow PYTHON | --no-migflow]
+                                 [--migflow-inflow example|over_phi]
                                  [--linear NAME | --linear depot=NAME,bubbling_bed=NAME]
                                  [--chord] [--newton converged|single] [--ksp-rtol R]
                                  [--out FILE.json]
@@ -279,15 +280,19 @@ def write_sparge_mesh(name: str, path: Path) -> None:
         _close_session(previous)
 
 
-def migflow_rounds(name: str, python: str, steps: int, mesh_file: Path | None) -> dict:
-    """MigFlow's runs of one round: {label: result}."""
+def migflow_rounds(
+    name: str, python: str, steps: int, mesh_file: Path | None, inflow: str = "example"
+) -> dict:
+    """MigFlow's runs of one round: {label: result}; ``inflow`` of the bubbling bed
+    (bench/migflow_bubbling_bed.py ``--inflow``)."""
     if name == "depot":
         return {"migflow_live": migflow_run(python, "migflow_depot.py", steps)}
-    same_mesh = migflow_run(python, "migflow_bubbling_bed.py", steps, "--msh", str(mesh_file))
+    bed = ("--inflow", inflow)
+    same_mesh = migflow_run(python, "migflow_bubbling_bed.py", steps, "--msh", str(mesh_file), *bed)
     same_mesh["mesh"] = "sparge's (meshes.build, written to a .msh file)"
     return {
         "migflow_live": same_mesh,
-        "migflow_live_example_mesh": migflow_run(python, "migflow_bubbling_bed.py", steps),
+        "migflow_live_example_mesh": migflow_run(python, "migflow_bubbling_bed.py", steps, *bed),
     }
 
 
@@ -339,6 +344,13 @@ def main(argv=None):
     p.add_argument("--scenes", default=None, help="comma-separated: depot,bubbling_bed")
     p.add_argument("--migflow", default=None, help="python of MigFlow's venv (default: found)")
     p.add_argument("--no-migflow", action="store_true", help="sparge only")
+    p.add_argument(
+        "--migflow-inflow",
+        choices=("example", "over_phi"),
+        default="example",
+        help="MigFlow's bubbling-bed inflow: its example's (half sparge's gas flux) or 1.71 / phi "
+        "(sparge's superficial flux; bench/migflow_bubbling_bed.py --inflow)",
+    )
     p.add_argument(
         "--linear",
         default="mumps",
@@ -404,7 +416,7 @@ def main(argv=None):
                 entry = {"load": list(os.getloadavg())}
                 entry["sparge"] = measure(name, steps, warmup=2, quick=args.quick)
                 if python and comm.rank == 0:
-                    entry |= migflow_rounds(name, python, steps, mesh_file)
+                    entry |= migflow_rounds(name, python, steps, mesh_file, args.migflow_inflow)
                 entry = comm.bcast(entry, root=0)
                 rounds.append(entry)
                 if comm.rank == 0:

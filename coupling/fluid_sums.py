@@ -98,19 +98,8 @@ class PressureGradient:
             w = ufl.TestFunction(V)
             self._hydrostatic_form = dolfinx.fem.form(ufl.inner(ufl.grad(self._p_h), w) * dx)
             self._hydrostatic_part = np.zeros_like(self.G.x.array)
-        self._hydrostatic_from = None
         self._built_from = None
         self._comm = fluid.comm
-
-    def _hydrostatic_projection(self):
-        """The (unscattered) assembled integral of N_n grad p_h, again only if p_h changed."""
-        if self._hydrostatic_from is None or not np.array_equal(
-            self._p_h.x.array, self._hydrostatic_from
-        ):
-            self._hydrostatic_from = self._p_h.x.array.copy()
-            self._hydrostatic_part[:] = 0.0
-            dolfinx.fem.assemble_vector(self._hydrostatic_part, self._hydrostatic_form)
-        return self._hydrostatic_part
 
     def update(self):
         """G of the fluid's current pressure; rebuilt only when the state changed since the
@@ -125,14 +114,19 @@ class PressureGradient:
             same = self._comm.allreduce(same, op=MPI.LAND)
         if same:
             return self.G
-        self._built_from = [a.copy() for a in inputs]
+        previous, self._built_from = self._built_from, [a.copy() for a in inputs]
+        if self._p_h is not None and (
+            previous is None or not np.array_equal(previous[1], self._p_h.x.array)
+        ):  # the (unscattered) integral of N_n grad p_h, again only when p_h changed
+            self._hydrostatic_part[:] = 0.0
+            dolfinx.fem.assemble_vector(self._hydrostatic_part, self._hydrostatic_form)
         b = self.G.x
         _csr_product(
             self._indptr, self._indices, self._data, self._U, self._stride, self._offset,
             b.array, self._dim,
         )  # fmt: skip
         if self._p_h is not None:
-            b.array[:] += self._hydrostatic_projection()
+            b.array[:] += self._hydrostatic_part
         b.scatter_reverse(dolfinx.la.InsertMode.add)
         b.scatter_forward()
         self._integral[:] = b.array

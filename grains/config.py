@@ -74,14 +74,31 @@ class GaussSeidelConfig:
     cap to 1.6 s with omega = 1, 414 with 1.4), the capped answer, and so the motion, changes
     (the grains moved 0.068 instead of 0.142 diameters on average, and
     tests/test_air_injection_physics.py's gas had not left the bed by 1.6 s).
+    ``position_tolerance`` (m, None by default): when set, a grain step of length h stops at
+    ``position_tolerance / h`` instead of ``tolerance``, the relative velocity that moves a
+    contact by ``position_tolerance`` over the step, so that the contacts' positions are settled
+    to that distance per grain sub-step whatever the sub-step (MigFlow's contact tolerance is
+    of this kind: an interpenetration per sub-step, though its grains overlap by several times
+    it). The largest overlap is about p: 0.8-1.1 p in a falling pile for p = 1e-5 r to 1e-3 r
+    (tests/test_grains_gauss_seidel.py); in the plug of bench/coupled_step.py's bubbling bed
+    (steps 76-85, 22 sub-steps a step) 0.9e-3 r at p = 1e-3 r, for a tenth of the contacts'
+    time of the velocity tolerance 1e-4 r / dt (3.5e-6 r).
     """
 
     tolerance: float = 1e-6
     max_iterations: int = 5000
     relaxation: float = 1.0
+    position_tolerance: float | None = None
 
     def __post_init__(self):
         _check("tolerance", self.tolerance > 0, "> 0", self.tolerance)
+        if self.position_tolerance is not None:
+            _check(
+                "position_tolerance",
+                self.position_tolerance > 0,
+                "> 0 or None",
+                self.position_tolerance,
+            )
         _check("max_iterations", self.max_iterations >= 1, ">= 1", self.max_iterations)
         _check("relaxation", 0 < self.relaxation < 2, "in (0, 2)", self.relaxation)
 

@@ -121,7 +121,7 @@ def deposit(
         dt = 0.25 * rmin / v_fall
     if tolerance is None:
         tolerance = min(1e-4 * rmin / dt, 0.05 * gravity * dt)
-    gs = replace(config.gauss_seidel, tolerance=tolerance)
+    gs = replace(config.gauss_seidel, tolerance=tolerance, position_tolerance=None)
     solver = GrainSolver(state, replace(config, gauss_seidel=gs), walls, gravity=g)
     t_fall = np.sqrt(2.0 * fall / gravity)
     if max_time is None:

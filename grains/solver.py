@@ -24,7 +24,8 @@ log = logging.getLogger("grains")
 @dataclass(frozen=True)
 class StepStats:
     """What one step did. ``residual`` [m/s]: the largest relative-velocity change of the last
-    full sweep; ``iterations``: sweeps; ``solves``: local contact solves done;
+    full sweep, against ``tolerance`` [m/s], the step's stopping tolerance
+    (``GrainSolver.step_tolerance``); ``iterations``: sweeps; ``solves``: local contact solves done;
     ``cg_iterations``: conjugate-gradient iterations of the normal corrections;
     ``cap_hit`` is True when the iteration stopped at the cap without converging. Times [s]
     are wall-clock; ``cpu_time_detection`` and ``cpu_time_gauss_seidel`` are the same phases
@@ -43,6 +44,7 @@ class StepStats:
     cg_iterations: int = 0
     cpu_time_detection: float = 0.0
     cpu_time_gauss_seidel: float = 0.0
+    tolerance: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,7 @@ class GrainSolver:
             alert = 0.5 * float(state.r.min()) if state.n else 0.0
         self.alert = float(alert)
         self.tolerance = config.gauss_seidel.tolerance
+        self.position_tolerance = config.gauss_seidel.position_tolerance
         self.max_iterations = config.gauss_seidel.max_iterations
         self.relaxation = config.gauss_seidel.relaxation
         self.cap_hits = 0
@@ -256,8 +259,9 @@ class GrainSolver:
         )  # fmt: skip
         t3, c3 = time.perf_counter(), time.thread_time()
         sweep = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
+        tolerance = self.step_tolerance(dt)
         iterations, residual, solves, cg_iterations = sweep(
-            self._B, self._C, self._ci, self._cj, self.tolerance, self.max_iterations,
+            self._B, self._C, self._ci, self._cj, tolerance, self.max_iterations,
             self.relaxation,
         )  # fmt: skip
         t4, c4 = time.perf_counter(), time.thread_time()
@@ -265,7 +269,7 @@ class GrainSolver:
             self.order, st.r, self._B, st.v, omega, st.x, st.angle if dim == 2 else self._empty1,
             st.fixed, dt, walls.facets, walls.planes, walls.velocity, self._C, 6 if dim == 2 else 7,
         )  # fmt: skip
-        cap_hit = residual >= self.tolerance
+        cap_hit = residual >= tolerance
         self.steps += 1
         if cap_hit:
             self.cap_hits += 1
@@ -274,7 +278,7 @@ class GrainSolver:
                 "%.3g, step %d, %d so far",
                 iterations,
                 residual,
-                self.tolerance,
+                tolerance,
                 self.steps,
                 self.cap_hits,
             )
@@ -293,7 +297,15 @@ class GrainSolver:
             time_step=t5 - t0,
             cpu_time_detection=c2 - c1,
             cpu_time_gauss_seidel=c4 - c3,
+            tolerance=float(tolerance),
         )
+
+    def step_tolerance(self, dt: float) -> float:
+        """The Gauss-Seidel stopping tolerance of a step of ``dt`` s [m/s]: ``tolerance``, or
+        ``position_tolerance / dt`` when that is set (GaussSeidelConfig)."""
+        if self.position_tolerance is None:
+            return self.tolerance
+        return self.position_tolerance / dt
 
     # ------------------------------------------------------------------ outputs
     def contacts(self) -> Contacts:

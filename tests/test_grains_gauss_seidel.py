@@ -270,3 +270,61 @@ def test_relaxed_iteration_stops_at_a_plain_sweep_fixed_point(seed):
 def test_relaxation_outside_zero_two_is_refused(relaxation):
     with pytest.raises(ValueError, match="relaxation"):
         GaussSeidelConfig(relaxation=relaxation)
+
+
+def falling_pile(gauss_seidel, n=150, seed=0):
+    """``n`` disks of r in [0.9, 1] mm in loose rows, falling at 0.3 m/s onto the floor of a
+    3 cm wide box, friction 0.3."""
+    rng = np.random.default_rng(seed)
+    r0, side = 1e-3, 3e-2
+    cols = int(side / (2.2 * r0))
+    k = np.arange(n)
+    x = np.c_[(k % cols + 0.5) * side / cols, 2.2 * r0 * (k // cols) + 1.5 * r0]
+    x[:, 0] += rng.uniform(-0.05, 0.05, n) * r0
+    st = GrainState.from_radii(x, rng.uniform(0.9, 1.0, n) * r0, 2500.0)
+    st.v[:, 1] = -0.3
+    config = GrainsConfig(contact=ContactConfig(friction=0.3), gauss_seidel=gauss_seidel)
+    return GrainSolver(st, config, Walls.box([0, 0], [side, 1.0]), gravity=np.r_[0, -9.81])
+
+
+def largest_overlap(st):
+    d = np.linalg.norm(st.x[:, None] - st.x[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return max(0.0, float((st.r[:, None] + st.r[None] - d).max()))
+
+
+def test_position_tolerance_is_a_velocity_tolerance_of_distance_over_step():
+    """position_tolerance p stops a step of dt at p / dt: the same bits as tolerance = p / dt."""
+    p = 1e-7
+    for dt in (1e-4, 4e-4):
+        by_distance = falling_pile(GaussSeidelConfig(position_tolerance=p))
+        by_velocity = falling_pile(GaussSeidelConfig(tolerance=p / dt))
+        for _ in range(20):
+            a, b = by_distance.step(dt), by_velocity.step(dt)
+            assert a.tolerance == b.tolerance == pytest.approx(p / dt, rel=1e-15)
+            assert a.iterations == b.iterations and not a.cap_hit
+        assert np.array_equal(by_distance.state.x, by_velocity.state.x)
+        assert np.array_equal(by_distance.state.v, by_velocity.state.v)
+
+
+@pytest.mark.parametrize("dt", [1e-4, 4e-4])
+def test_position_tolerance_bounds_the_overlap_of_a_falling_pile(dt):
+    """A pile falling onto a floor, 50 ms: whatever the step, the largest interpenetration
+    after each step is of the order of position_tolerance (0.8-1.1 p measured for p = 1e-3 r
+    to 1e-5 r and these two steps), and ten times smaller with a ten times smaller p."""
+    worst = {}
+    for p in (1e-6, 1e-7):
+        solver = falling_pile(GaussSeidelConfig(position_tolerance=p, max_iterations=100000))
+        overlaps = []
+        for _ in range(int(round(0.05 / dt))):
+            assert not solver.step(dt).cap_hit
+            overlaps.append(largest_overlap(solver.state))
+        worst[p] = max(overlaps)
+        assert 0.1 * p < worst[p] <= 1.5 * p, (p, worst[p] / p)
+    assert worst[1e-7] < 0.3 * worst[1e-6]
+
+
+@pytest.mark.parametrize("value", [0.0, -1e-6])
+def test_position_tolerance_must_be_positive(value):
+    with pytest.raises(ValueError, match="position_tolerance"):
+        GaussSeidelConfig(position_tolerance=value)

@@ -43,7 +43,7 @@ bench: $(VENV)/.sparge-installed
 
 # the coupled step against MigFlow 1.4 (about 3 min; bench/results/coupled_step_single_best.json)
 bench-coupled: $(VENV)/.sparge-installed
-	$(PY) bench/coupled_step.py --newton single --linear lagged_petsc_lu \
+	$(PY) bench/coupled_step.py --newton single --linear lagged_petsc_lu:4 \
 		--ksp-rtol 1e-3 --rounds 5 --out bench/results/coupled_step_single_best.json
 
 fresh-clone-check:

@@ -23,6 +23,13 @@ Two scenes shaped like MigFlow 1.4's examples (REFERENCES.md, "MigFlow 1.4 timin
                                  [--chord] [--newton converged|single] [--ksp-rtol R]
                                  [--out FILE.json]
 
+Contacts: the depot stops its Gauss-Seidel at 1e-4 r / dt of relative velocity, the bubbling
+bed at 1e-3 r of position per grain sub-step (``position_tolerance``, the number of MigFlow's
+example; MigFlow's depot uses 1e-8 m). Their tolerances are not the same quantity, so each
+run records the outcome, ``max_overlap_m``: the largest grain-grain interpenetration at the end
+of each of 10 untimed steps after the timed ones, measured alike in both codes
+(migflow_timing.max_pair_overlap).
+
 NAME: mumps, lagged_lu, fieldsplit or lagged_petsc_lu (``lagged_lu`` with PETSc's own block LU
 with nested dissection as the lagged factorisation, serial only; fluid/README.md "Cost"); a
 lagged one may end with ``:N``, its ``lagged_lu_max_its`` (refactorised after a step with more
@@ -51,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 from bubbling_bed_packing import example_packing
+from migflow_timing import OVERLAP_STEPS, max_pair_overlap
 from mpi4py import MPI
 from results_path import results_path
 
@@ -138,13 +146,15 @@ def bubbling_bed(quick: bool):
             solver=SOLVER["config"],
             stabilisation=Stabilisation(drag_in_tau=True),
         ),
-        # over-relaxed sweeps over the loaded contacts (GaussSeidelConfig.relaxation; the full
-        # sweeps that decide convergence stay plain): once the gas lifts the bed as a plug
-        # (steps 50-100) they take 0.60-0.67x the contacts' time (bench/bubbling_bed_late.py)
+        # the contacts stop as MigFlow's example does, at 1e-3 r per grain sub-step
+        # (GaussSeidelConfig.position_tolerance): over steps 103-112 sparge's grains overlap by
+        # at most 0.9e-3 r, MigFlow's by 4.5e-3 r (max_overlap_m in the JSON); the velocity
+        # tolerance 1e-4 r / dt of the depot costs 10 times the contacts' time in the plug of
+        # steps 50-100 (grains at 1.3-1.5 m/s, 20-25 sub-steps a step) for overlaps of 3.5e-6 r
         grains=GrainsConfig(
             materials=(Material("glass", rho_p),),
             contact=ContactConfig(friction=0.3),
-            gauss_seidel=GaussSeidelConfig(tolerance=1e-4 * r / 1e-3, relaxation=1.4),
+            gauss_seidel=GaussSeidelConfig(position_tolerance=1e-3 * r),
         ),
         # exact_exchange off, as the dense-bed demos (fluidized_bed, air_injection) set it, and
         # as MigFlow, which carries no momentum difference over: with the difference carried
@@ -204,6 +214,10 @@ def measure(name: str, steps: int, warmup: int, quick: bool) -> dict:
         newton += stats.fluid.newton_its
         substeps += sim.grain_substeps_last
     total, total_cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    overlaps = []
+    for _ in range(OVERLAP_STEPS):  # untimed, as bench/migflow_*.py do
+        sim.step()
+        overlaps.append(max_pair_overlap(sim.state.x, sim.state.r))
 
     def per_step(seconds, zero):
         return {
@@ -234,6 +248,10 @@ def measure(name: str, steps: int, warmup: int, quick: bool) -> dict:
         "factorisations": None if factorisation is None else factorisation.factorisations,
         "grain_max_speed": float(np.abs(sim.state.v).max()),
         "fluid_max_speed": sim.fluid.max_speed(),
+        "max_overlap_m": comm.allreduce(max(overlaps), MPI.MAX),
+        "gauss_seidel_tolerance_m_per_s": sim.grain_solver.step_tolerance(
+            scene.time.dt / max(sim.grain_substeps_last, 1)
+        ),
     }
 
 

@@ -214,16 +214,15 @@ def measure(name: str, steps: int, warmup: int, quick: bool) -> dict:
         newton += stats.fluid.newton_its
         substeps += sim.grain_substeps_last
     total, total_cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    after = {k: timer.seconds.get(k, 0.0) for k in TIMERS}
+    after_cpu = {k: timer.cpu_seconds.get(k, 0.0) for k in TIMERS}
     overlaps = []
     for _ in range(OVERLAP_STEPS):  # untimed, as bench/migflow_*.py do
         sim.step()
         overlaps.append(max_pair_overlap(sim.state.x, sim.state.r))
 
     def per_step(seconds, zero):
-        return {
-            k: comm.allreduce(1e3 * (seconds.get(k, 0.0) - zero[k]) / steps, MPI.MAX)
-            for k in TIMERS
-        }
+        return {k: comm.allreduce(1e3 * (seconds[k] - zero[k]) / steps, MPI.MAX) for k in TIMERS}
 
     nodes = sim.domain.mesh.topology.index_map(0).size_global
     factorisation = sim.fluid.factorisation
@@ -238,11 +237,11 @@ def measure(name: str, steps: int, warmup: int, quick: bool) -> dict:
         "setup_s": setup,
         "ms_per_step": {
             "total": comm.allreduce(1e3 * total / steps, MPI.MAX),
-            **per_step(timer.seconds, before),
+            **per_step(after, before),
         },
         "cpu_ms_per_step": {
             "total": comm.allreduce(1e3 * total_cpu / steps, MPI.MAX),
-            **per_step(timer.cpu_seconds, before_cpu),
+            **per_step(after_cpu, before_cpu),
         },
         "newton_its_per_step": newton / steps,
         "factorisations": None if factorisation is None else factorisation.factorisations,

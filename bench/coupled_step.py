@@ -23,12 +23,13 @@ Two scenes shaped like MigFlow 1.4's examples (REFERENCES.md, "MigFlow 1.4 timin
                                  [--chord] [--newton converged|single] [--ksp-rtol R]
                                  [--out FILE.json]
 
-Contacts: the depot stops its Gauss-Seidel at 1e-4 r / dt of relative velocity, the bubbling
-bed at 1e-3 r of position per grain sub-step (``position_tolerance``, the number of MigFlow's
-example; MigFlow's depot uses 1e-8 m). Their tolerances are not the same quantity, so each
-run records the outcome, ``max_overlap_m``: the largest grain-grain interpenetration at the end
-of each of 10 untimed steps after the timed ones, measured alike in both codes
-(migflow_timing.max_pair_overlap).
+Contacts: both scenes stop their Gauss-Seidel at a distance per grain sub-step
+(``GaussSeidelConfig.position_tolerance``, MigFlow's kind of tolerance): the depot at 1e-4 r
+(MigFlow's example: 1e-8 m, 4e-6 r), the bubbling bed at 1e-3 r (MigFlow's example's value).
+The two codes' stopping rules differ (MigFlow's grains overlap by many times its tolerance), so
+each run records the outcome, ``max_overlap_m``: the largest grain-grain interpenetration at
+the end of each of 10 untimed steps after the timed ones, measured alike in both codes
+(migflow_timing.max_pair_overlap). sparge's is the smaller in both scenes.
 
 NAME: mumps, lagged_lu, fieldsplit or lagged_petsc_lu (``lagged_lu`` with PETSc's own block LU
 with nested dissection as the lagged factorisation, serial only; fluid/README.md "Cost"); a
@@ -101,9 +102,14 @@ def depot(quick: bool):
         fluid=FluidConfig(
             phases=(Phase("water", 1000.0, 1e-3),), boundaries=bcs, solver=SOLVER["config"]
         ),
+        # the contacts stop at 1e-4 r per grain sub-step (GaussSeidelConfig.position_tolerance):
+        # the grains overlap by at most 3.7e-5 r, MigFlow's by 1.6e-4 r at its 1e-8 m (4e-6 r;
+        # max_overlap_m in the JSON); 2.4e-5 r at the velocity tolerance 1e-4 r / dt, with twice
+        # the sweeps (29 against 15.6 per sub-step); after 100 steps either setting and 1e-5 r
+        # differ by 1.7e-2 r in positions, 0.2 % in the mean settling velocity
         grains=GrainsConfig(
             materials=(Material("grain", rho_p),),
-            gauss_seidel=GaussSeidelConfig(tolerance=1e-4 * r / 1e-3),
+            gauss_seidel=GaussSeidelConfig(position_tolerance=1e-4 * r),
         ),
         coupling=CouplingConfig(),
         time=TimeConfig(dt=1e-3, t_end=1.0, grain_substeps=2),

@@ -218,7 +218,12 @@ class SolverConfig:
             against 197 at 1e-8; 1e-2 moves it by 6.4e-4 (2.2e-2 r), no longer small beside
             the linearisation's (bench/single_newton_tolerance.py).
         lagged_lu_max_its: with ``"lagged_lu"``, the mean FGMRES iterations per Newton
-            iteration above which the LU is refactorised at the next step.
+            iteration above which the LU is refactorised at the next step. Where the Jacobian
+            drifts fast, a low value pays: in the bubbling bed's plug (bench/coupled_step.py,
+            steps 76-100, ``ksp_rtol`` 1e-3, one Newton iteration) a one-step-old LU needs 6
+            iterations and a two-step-old one 29-115, so 4 (refactorised every other step)
+            took 197 ms of fluid a step against 416 with 8; over steps 3-32 it costs one more
+            factorisation (at step 30).
         lagged_lu_ilu: with ``"lagged_lu"``, each solve with the lagged LU is followed by one
             correction with an ILU(0) of the current Jacobian (rebuilt with it; per rank in
             parallel). The Jacobian drifts from the factorised one mostly in the rows of the

@@ -68,8 +68,10 @@ class GaussSeidelConfig:
     default) is plain Gauss-Seidel, bit for bit. 1.4: the bubbling bed's late plug
     (bench/bubbling_bed_late.py) needed 0.58x the sweeps of omega = 1 over the 21 replayed
     sub-steps of step 80, 0.83x over the 25 of step 90, 0.62x at step 30 of the bench window;
-    1.6 hit the cap there. Not the default: the depot of bench/coupled_step.py (steps 3-32,
-    60 sub-steps replayed) needed 1.15x the sweeps with 1.4 (1.02x with 1.2), and where the
+    1.6 hit the cap there (all at the tolerance 1e-4 r / dt; at position_tolerance 1e-3 r
+    both take 50 sweeps a sub-step in steps 76-85). Not the default: the depot of
+    bench/coupled_step.py (steps 3-32, 60 sub-steps replayed) needed 1.15x the sweeps with 1.4
+    (1.02x with 1.2), and where the
     cap stops most solves (the air-injection demo: 200 sweeps, 659 of 803 grain steps at the
     cap to 1.6 s with omega = 1, 414 with 1.4), the capped answer, and so the motion, changes
     (the grains moved 0.068 instead of 0.142 diameters on average, and

@@ -133,6 +133,16 @@ def test_command_line_values_use_toml_syntax():
     assert parse_value("none") is None
 
 
+def test_a_set_replacing_a_value_built_from_the_case_is_logged(caplog):
+    """A non-case --set that changes a derived value says so, once, with both values; setting
+    the value the case gave, or a key the scene did not have, says nothing."""
+    with caplog.at_level("WARNING", logger="sparge"):
+        scene = make_scene(Case, build_scene, sets=["time.dt=0.02", "time.t_end=0.1"])
+    assert scene.time.dt == 0.02
+    messages = [r.getMessage() for r in caplog.records]
+    assert messages == ["--set time.dt=0.02 replaces 0.01, the value built from the case"]
+
+
 def test_scene_file_plus_set(tmp_path):
     path = tmp_path / "s.toml"
     save_scene(make_scene(Case, build_scene), path)

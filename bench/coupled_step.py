@@ -103,7 +103,7 @@ def depot(quick: bool):
             phases=(Phase("water", 1000.0, 1e-3),), boundaries=bcs, solver=SOLVER["config"]
         ),
         # the contacts stop at 1e-4 r per grain sub-step (GaussSeidelConfig.position_tolerance):
-        # the grains overlap by at most 3.7e-5 r, MigFlow's by 1.6e-4 r at its 1e-8 m (4e-6 r;
+        # the grains overlap by at most 4.0e-5 r, MigFlow's by 1.6e-4 r at its 1e-8 m (4e-6 r;
         # max_overlap_m in the JSON); 2.4e-5 r at the velocity tolerance 1e-4 r / dt, with twice
         # the sweeps (29 against 15.6 per sub-step); after 100 steps either setting and 1e-5 r
         # differ by 1.7e-2 r in positions, 0.2 % in the mean settling velocity
@@ -154,9 +154,10 @@ def bubbling_bed(quick: bool):
         ),
         # the contacts stop as MigFlow's example does, at 1e-3 r per grain sub-step
         # (GaussSeidelConfig.position_tolerance): over steps 103-112 sparge's grains overlap by
-        # at most 0.9e-3 r, MigFlow's by 4.5e-3 r (max_overlap_m in the JSON); the velocity
-        # tolerance 1e-4 r / dt of the depot costs 10 times the contacts' time in the plug of
-        # steps 50-100 (grains at 1.3-1.5 m/s, 20-25 sub-steps a step) for overlaps of 3.5e-6 r
+        # at most 6.7e-4 r, MigFlow's by 1.5e-2 r on this mesh (4.5e-3 r on its own;
+        # max_overlap_m in the JSON); the earlier velocity tolerance 1e-4 r / dt cost 10 times
+        # the contacts' time in the plug of steps 50-100 (grains at 1.3-1.5 m/s, 20-25
+        # sub-steps a step) for overlaps of 3.5e-6 r
         grains=GrainsConfig(
             materials=(Material("glass", rho_p),),
             contact=ContactConfig(friction=0.3),

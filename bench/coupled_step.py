@@ -59,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 from bubbling_bed_packing import example_packing
-from migflow_timing import OVERLAP_STEPS, max_pair_overlap
+from migflow_timing import max_overlap_after
 from mpi4py import MPI
 from results_path import results_path
 
@@ -223,10 +223,7 @@ def measure(name: str, steps: int, warmup: int, quick: bool) -> dict:
     total, total_cpu = time.perf_counter() - start, time.process_time() - start_cpu
     after = {k: timer.seconds.get(k, 0.0) for k in TIMERS}
     after_cpu = {k: timer.cpu_seconds.get(k, 0.0) for k in TIMERS}
-    overlaps = []
-    for _ in range(OVERLAP_STEPS):  # untimed, as bench/migflow_*.py do
-        sim.step()
-        overlaps.append(max_pair_overlap(sim.state.x, sim.state.r))
+    overlap = max_overlap_after(sim.step, lambda: (sim.state.x, sim.state.r))
 
     def per_step(seconds, zero):
         return {k: comm.allreduce(1e3 * (seconds[k] - zero[k]) / steps, MPI.MAX) for k in TIMERS}
@@ -254,7 +251,7 @@ def measure(name: str, steps: int, warmup: int, quick: bool) -> dict:
         "factorisations": None if factorisation is None else factorisation.factorisations,
         "grain_max_speed": float(np.abs(sim.state.v).max()),
         "fluid_max_speed": sim.fluid.max_speed(),
-        "max_overlap_m": comm.allreduce(max(overlaps), MPI.MAX),
+        "max_overlap_m": comm.allreduce(overlap, MPI.MAX),
         "gauss_seidel_tolerance_m_per_s": sim.grain_solver.step_tolerance(
             scene.time.dt / max(sim.grain_substeps_last, 1)
         ),

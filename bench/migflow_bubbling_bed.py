@@ -35,7 +35,7 @@ import gmsh
 import numpy as np
 from bubbling_bed_packing import example_packing
 from migflow import fluid, scontact, time_integration
-from migflow_timing import OVERLAP_STEPS, StepTimer, max_pair_overlap
+from migflow_timing import StepTimer, max_overlap_after
 
 CM = 0.01
 
@@ -156,10 +156,7 @@ def main():
         )
 
     timing = timed.run(step, args.steps)
-    overlaps = []
-    for _ in range(OVERLAP_STEPS):  # untimed
-        step()
-        overlaps.append(max_pair_overlap(p.position(), p.r()))
+    overlap = max_overlap_after(step, lambda: (p.position(), p.r()))
     out = {
         "grains": int(p.n_particles()),
         "mesh_nodes": nodes,
@@ -168,7 +165,7 @@ def main():
         "inflow": args.inflow,
         **timing,
         "grain_max_speed": float(np.abs(p.velocity()).max()),
-        "max_overlap_m": max(overlaps),
+        "max_overlap_m": overlap,
         "note": "MigFlow 1.4 live, same machine and invocation, MKL_NUM_THREADS=1, no heat",
     }
     print(json.dumps(out))

@@ -17,7 +17,7 @@ import sys
 import gmsh
 import numpy as np
 from migflow import fluid, scontact, time_integration
-from migflow_timing import OVERLAP_STEPS, StepTimer, max_pair_overlap
+from migflow_timing import StepTimer, max_overlap_after
 
 
 def main():
@@ -82,12 +82,7 @@ def main():
         )
 
     timing = timed.run(step, steps)
-    # untimed: the largest grain-grain interpenetration at the end of each of OVERLAP_STEPS
-    # more steps (sparge's bench/coupled_step.py measures its own the same way)
-    overlaps = []
-    for _ in range(OVERLAP_STEPS):
-        step()
-        overlaps.append(max_pair_overlap(p.position(), p.r()))
+    overlap = max_overlap_after(step, lambda: (p.position(), p.r()))
     out = {
         # load_msh_boundaries adds the boundary's mesh vertices as particles of radius 0
         "grains": int(np.count_nonzero(p.r() > 0)),
@@ -95,7 +90,7 @@ def main():
         "mesh_nodes": nodes,
         **timing,
         "grain_max_speed": float(np.abs(p.velocity()).max()),
-        "max_overlap_m": max(overlaps),
+        "max_overlap_m": overlap,
         "note": "MigFlow 1.4 live, same machine and invocation, MKL_NUM_THREADS=1",
     }
     print(json.dumps(out))

@@ -56,6 +56,16 @@ class StepTimer:
 OVERLAP_STEPS = 10
 
 
+def max_overlap_after(step, positions_and_radii, steps: int = OVERLAP_STEPS) -> float:
+    """``steps`` untimed calls of ``step()``; the largest ``max_pair_overlap`` [m] of
+    ``positions_and_radii()`` (x, r) at the end of each: both codes' benches measure it so."""
+    worst = 0.0
+    for _ in range(steps):
+        step()
+        worst = max(worst, max_pair_overlap(*positions_and_radii()))
+    return worst
+
+
 def max_pair_overlap(x, r):
     """The largest interpenetration r_i + r_j - |x_i - x_j| [m] among the grains (r > 0; MigFlow
     adds the boundary's mesh vertices as particles of radius 0), 0 if none: how far each code's

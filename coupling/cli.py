@@ -23,7 +23,15 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from coupling.config_io import SceneError, from_dict, loads_toml, parse_value, set_dotted, to_dict
+from coupling.config_io import (
+    SceneError,
+    from_dict,
+    get_dotted,
+    loads_toml,
+    parse_value,
+    set_dotted,
+    to_dict,
+)
 from coupling.outputs import Run
 from coupling.scene import Scene, scene_from_dict, scene_to_dict, scene_to_toml
 
@@ -100,22 +108,12 @@ def make_scene(
         return scene
     data = scene_to_dict(scene)
     for key, value in others:
-        built = _dotted_value(data, key)
+        built = get_dotted(data, key)
         if built is not None and built != value:
             # the scene records the case as given: say which derived value it no longer follows
             log.warning("--set %s=%r replaces %r, the value built from the case", key, value, built)
         set_dotted(data, key, value)
     return scene_from_dict(data, case_type)
-
-
-def _dotted_value(data: dict, dotted: str):
-    """The value at ``a.b.c`` in nested dictionaries, None where there is none."""
-    node = data
-    for key in dotted.split("."):
-        if not isinstance(node, dict) or key not in node:
-            return None
-        node = node[key]
-    return node
 
 
 def configure_logging(comm: MPI.Comm = MPI.COMM_WORLD) -> None:

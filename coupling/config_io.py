@@ -253,6 +253,16 @@ def parse_value(text: str) -> Any:
         return text
 
 
+def get_dotted(data: Mapping[str, Any], dotted: str) -> Any:
+    """The value at ``a.b.c`` in nested dictionaries, None where there is none."""
+    node: Any = data
+    for key in dotted.split("."):
+        if not isinstance(node, Mapping) or key not in node:
+            return None
+        node = node[key]
+    return node
+
+
 def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
     """Set ``a.b.c = value`` in nested dictionaries (None removes the key)."""
     keys = dotted.split(".")

@@ -152,16 +152,18 @@ def bubbling_bed(quick: bool):
             solver=SOLVER["config"],
             stabilisation=Stabilisation(drag_in_tau=True),
         ),
-        # the contacts stop as MigFlow's example does, at 1e-3 r per grain sub-step
-        # (GaussSeidelConfig.position_tolerance): over steps 103-112 sparge's grains overlap by
-        # at most 6.7e-4 r, MigFlow's by 1.5e-2 r on this mesh (4.5e-3 r on its own;
-        # max_overlap_m in the JSON); the earlier velocity tolerance 1e-4 r / dt cost 10 times
-        # the contacts' time in the plug of steps 50-100 (grains at 1.3-1.5 m/s, 20-25
-        # sub-steps a step) for overlaps of 3.5e-6 r
+        # the contacts stop at 3e-3 r per grain sub-step (GaussSeidelConfig.position_tolerance),
+        # by the depot's rule: the loosest of 1, 3, 10 x 10^k r whose largest grain overlaps
+        # (max_overlap_m in the JSON) stay under a third of MigFlow's in both measured windows.
+        # Steps 33-42 / 103-112, serial, sparge at 1e-3, 3e-3, 1e-2 r: 3.7e-7 / 1.6e-7,
+        # 6.2e-7 / 5.6e-7, 2.2e-6 / 1.6e-6 m; MigFlow (its example's 1e-3 r) 2.1e-6 / 6.2e-6 m.
+        # 1e-3 r cost 64 ms a step of contacts over steps 3-102, 3e-3 r 47 ms. The earlier
+        # velocity tolerance 1e-4 r / dt cost 10 times 1e-3 r's in the plug of steps 50-100
+        # (grains at 1.3-1.5 m/s, 20-25 sub-steps a step)
         grains=GrainsConfig(
             materials=(Material("glass", rho_p),),
             contact=ContactConfig(friction=0.3),
-            gauss_seidel=GaussSeidelConfig(position_tolerance=1e-3 * r),
+            gauss_seidel=GaussSeidelConfig(position_tolerance=3e-3 * r),
         ),
         # exact_exchange off, as the dense-bed demos (fluidized_bed, air_injection) set it, and
         # as MigFlow, which carries no momentum difference over: with the difference carried

@@ -41,7 +41,7 @@ format: $(VENV)/.sparge-installed
 bench: $(VENV)/.sparge-installed
 	for b in bench/*.py; do case $$b in bench/migflow_*) continue;; esac; $(PY) $$b || exit 1; done
 
-# the coupled step against MigFlow 1.4 (about 3 min; bench/results/coupled_step_single_best.json)
+# the coupled step against MigFlow 1.4 (3-10 min by machine; bench/results/coupled_step_single_best.json)
 bench-coupled: $(VENV)/.sparge-installed
 	$(PY) bench/coupled_step.py --newton single --linear lagged_petsc_lu:4 \
 		--ksp-rtol 1e-3 --rounds 5 --out bench/results/coupled_step_single_best.json

@@ -17,6 +17,10 @@ systems, offline:
   ahead, to centre the factorisation on the steps it serves);
 - ``factorisation``: numeric LU and one solve (ms, medians of 3 and 5), PETSc's LU (nd ordering)
   and MUMPS (its default ordering, AMD and PORD);
+- ``local_correction``: the LU of J_b (the first step) followed, instead of the ILU(0), by an
+  exact solve on the nodes whose Jacobian rows changed most since J_b: relative 2-norm change of
+  a node's rows above ``threshold``, grown by ``layers`` layers of neighbours; iterations, the
+  share of the nodes and the CPU ms of that local LU (MUMPS), for each k;
 - ``fieldsplit``: the Schur-complement preconditioner with GAMG on the pressure
   (``SolverConfig.linear = "fieldsplit"``'s options, full factorisation), iterations, CPU ms
   (set-up and solve) and the relative error of the update against an exact solve, next to the
@@ -120,6 +124,93 @@ def exact(A, b):
 
 def relative_error(x, reference) -> float:
     return float((x - reference).norm() / reference.norm())
+
+
+class LocalCorrection:
+    """PC context: y = L^-1 x, then y += P S^-1 P^T (x - J y), with S the current J on the
+    marked nodes (serial: the bench's scene)."""
+
+    def __init__(self, L, J, nodes):
+        self.L, self.J = L, J
+        dofs = (3 * nodes[:, None] + np.arange(3)).ravel().astype(np.int32)
+        self.set = PETSc.IS().createGeneral(dofs)
+        start = time.process_time()
+        sub = J.createSubMatrix(self.set, self.set)
+        self.sub = PETSc.KSP().create(J.getComm())
+        self.sub.setType("preonly")
+        self.sub.getPC().setType("lu")
+        self.sub.getPC().setFactorSolverType("mumps")
+        self.sub.setOperators(sub)
+        self.sub.setUp()
+        self.cpu = time.process_time() - start
+        self.r, self.rs, self.ds = J.createVecLeft(), sub.createVecLeft(), sub.createVecLeft()
+        self.scatter = PETSc.Scatter().create(self.r, self.set, self.rs, None)
+
+    def setUp(self, pc):  # noqa: N802 (petsc4py's name)
+        pass
+
+    def apply(self, pc, x, y):
+        self.L.solve(x, y)
+        self.J.mult(y, self.r)
+        self.r.aypx(-1.0, x)
+        insert, add = PETSc.InsertMode.INSERT, PETSc.InsertMode.ADD
+        self.scatter.scatter(self.r, self.rs, addv=insert, mode=PETSc.ScatterMode.FORWARD)
+        self.sub.solve(self.rs, self.ds)
+        self.scatter.scatter(self.ds, y, addv=add, mode=PETSc.ScatterMode.REVERSE)
+
+
+def changed_nodes(base, current, threshold: float, layers: int) -> np.ndarray:
+    """Nodes (block rows of 3) whose rows changed by more than ``threshold`` (relative 2-norm,
+    the largest of the node's three rows) from ``base`` to ``current``, and ``layers`` layers of
+    their neighbours."""
+    rows_ptr, columns, values = current.getValuesCSR()
+    base_values = base.getValuesCSR()[2]
+    n = len(rows_ptr) - 1
+    rows = np.repeat(np.arange(n), np.diff(rows_ptr))
+
+    def norms(v):
+        return np.sqrt(np.bincount(rows, weights=v * v, minlength=n)).reshape(-1, 3).max(axis=1)
+
+    marked = norms(values - base_values) > threshold * norms(values)
+    node_rows, node_columns = rows // 3, columns // 3
+    for _ in range(layers):
+        grown = marked.copy()
+        grown[node_columns[marked[node_rows]]] = True
+        marked = grown
+    return np.flatnonzero(marked)
+
+
+def local_correction(systems, variants=((0.3, 1), (0.3, 2), (0.1, 1))) -> dict:
+    base = systems[0][0].convert("aij")
+    L = PETSc.KSP().create(base.getComm())
+    L.setType("preonly")
+    L.getPC().setType("lu")
+    L.getPC().setFactorSolverType("mumps")
+    L.setOperators(base)
+    L.setUp()
+    out = {}
+    for threshold, layers in variants:
+        rows = []
+        for A, b in systems[1:]:
+            aij = A.convert("aij")
+            nodes = changed_nodes(base, aij, threshold, layers)
+            context = LocalCorrection(L, aij, nodes)
+
+            def setup(pc, context=context):
+                pc.setType(PETSc.PC.Type.PYTHON)
+                pc.setPythonContext(context)
+
+            _, its, _, _ = _fgmres(aij, b, setup)
+            rows.append(
+                {
+                    "iterations": its,
+                    "node_share": len(nodes) / (aij.getSize()[0] // 3),
+                    "local_lu_cpu_ms": 1e3 * context.cpu,
+                }
+            )
+        out[f"threshold {threshold}, layers {layers}"] = rows
+        print(f"local correction {threshold} {layers}: {rows}", flush=True)
+    return out
 
 
 def factorisation_costs(A, b) -> dict:
@@ -229,6 +320,7 @@ def main(argv=None):
     clear_ilu()
     costs = factorisation_costs(*systems[0])
     print("factorisation", json.dumps(costs), flush=True)
+    local = local_correction(systems)
     split = fieldsplit(systems, references)
     print("fieldsplit", json.dumps(split), flush=True)
     result = {
@@ -242,6 +334,7 @@ def main(argv=None):
         "staleness_relative_error": errors,
         "extrapolated_iterations": extrapolated,
         "factorisation": costs,
+        "local_correction": local,
         "fieldsplit_full_gamg": split,
         "load": [list(load0), list(os.getloadavg())],
     }

@@ -183,12 +183,17 @@ TIMERS = ("fluid", "coupling", "contacts")
 
 
 def solver_config(name: str, chord: bool, newton: str, ksp_rtol: float = 1e-8) -> SolverConfig:
-    """``NAME`` or ``NAME:N`` (a lagged LU refactorised after a step with more than N FGMRES
-    iterations, ``SolverConfig.lagged_lu_max_its``); ``ksp_rtol`` of the lagged LU's FGMRES."""
-    name, _, max_its = name.partition(":")
+    """``NAME``, ``NAME:N`` (a lagged LU refactorised after a step with more than N FGMRES
+    iterations, ``SolverConfig.lagged_lu_max_its``) or ``NAME:N:C`` (and its local correction
+    at the relative change C, ``SolverConfig.lagged_lu_local``); ``ksp_rtol`` of the lagged
+    LU's FGMRES."""
+    name, _, rest = name.partition(":")
+    max_its, _, local = rest.partition(":")
     common = {"reuse_factorisation": chord, "newton": newton, "ksp_rtol": ksp_rtol}
     if max_its:
         common["lagged_lu_max_its"] = int(max_its)
+    if local:
+        common["lagged_lu_local"] = float(local)
     if name == "lagged_petsc_lu":
         return SolverConfig(linear="lagged_lu", petsc_options=PETSC_LU, **common)
     return SolverConfig(linear=name, **common)
@@ -377,7 +382,8 @@ def main(argv=None):
     p.add_argument(
         "--linear",
         default="mumps",
-        help=f"one of {', '.join(LINEAR)}[:N], or per scene: depot=NAME,bubbling_bed=NAME",
+        help=f"one of {', '.join(LINEAR)}[:N[:C]] (N: lagged_lu_max_its, C: lagged_lu_local), "
+        "or per scene: depot=NAME,bubbling_bed=NAME",
     )
     p.add_argument("--chord", action="store_true", help="reuse_factorisation (chord Newton)")
     p.add_argument(
@@ -388,10 +394,9 @@ def main(argv=None):
     )
     p.add_argument(
         "--ksp-rtol",
-        type=float,
-        default=1e-8,
+        default="1e-8",
         help="solver.ksp_rtol of the lagged LU's FGMRES (1e-3 with --newton single: "
-        "bench/single_newton_tolerance.py)",
+        "bench/single_newton_tolerance.py), or per scene: depot=R,bubbling_bed=R",
     )
     p.add_argument("--out", default=None, help=f"JSON file (default {RESULTS})")
     args = p.parse_args(argv)
@@ -403,10 +408,24 @@ def main(argv=None):
         linear = dict(item.split("=", 1) for item in args.linear.split(","))
     else:
         linear = dict.fromkeys(SCENES, args.linear)
+    try:
+        if "=" in args.ksp_rtol:
+            rtols = {k: float(v) for k, v in (i.split("=", 1) for i in args.ksp_rtol.split(","))}
+        else:
+            rtols = dict.fromkeys(SCENES, float(args.ksp_rtol))
+        rtols = {name: rtols[name] for name in names}
+    except (KeyError, ValueError):
+        p.error(f"--ksp-rtol: a number, or one per scene of {names} (got {args.ksp_rtol!r})")
     for name in names:
-        solver, _, max_its = str(linear.get(name)).partition(":")
-        if solver not in LINEAR or not (max_its == "" or max_its.isdigit()):
-            p.error(f"--linear: {name}: one of {', '.join(LINEAR)}[:N] (got {linear.get(name)!r})")
+        try:
+            solver_config(str(linear.get(name)), args.chord, args.newton, rtols[name])
+            valid = str(linear.get(name)).partition(":")[0] in LINEAR
+        except ValueError:
+            valid = False
+        if not valid:
+            p.error(
+                f"--linear: {name}: one of {', '.join(LINEAR)}[:N[:C]] (got {linear.get(name)!r})"
+            )
     comm = MPI.COMM_WORLD
     python = None
     if not args.no_migflow and comm.rank == 0:
@@ -424,13 +443,13 @@ def main(argv=None):
             "linear": {name: linear[name] for name in names},
             "reuse_factorisation": args.chord,
             "newton": args.newton,
-            "ksp_rtol": args.ksp_rtol,
+            "ksp_rtol": rtols,
         },
         "scenes": {},
     }
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
-            SOLVER["config"] = solver_config(linear[name], args.chord, args.newton, args.ksp_rtol)
+            SOLVER["config"] = solver_config(linear[name], args.chord, args.newton, rtols[name])
             mesh_file = Path(tmp) / f"{name}.msh"
             if python and name == "bubbling_bed" and comm.rank == 0:
                 write_sparge_mesh(name, mesh_file)

@@ -20,7 +20,8 @@ systems, offline:
 - ``local_correction``: the LU of J_b (the first step) followed, instead of the ILU(0), by an
   exact solve on the nodes whose Jacobian rows changed most since J_b: relative 2-norm change of
   a node's rows above ``threshold``, grown by ``layers`` layers of neighbours; iterations, the
-  share of the nodes and the CPU ms of that local LU (MUMPS), for each k;
+  share of the nodes, the CPU ms of that local LU (MUMPS) and the update's relative error
+  against an exact solve, for each k (``fluid.local_correction`` is the built-in version);
 - ``fieldsplit``: the Schur-complement preconditioner with GAMG on the pressure
   (``SolverConfig.linear = "fieldsplit"``'s options, full factorisation), iterations, CPU ms
   (set-up and solve) and the relative error of the update against an exact solve, next to the
@@ -180,7 +181,7 @@ def changed_nodes(base, current, threshold: float, layers: int) -> np.ndarray:
     return np.flatnonzero(marked)
 
 
-def local_correction(systems, variants=((0.3, 1), (0.3, 2), (0.1, 1))) -> dict:
+def local_correction(systems, references, variants=((0.3, 1), (0.3, 2), (0.1, 1))) -> dict:
     base = systems[0][0].convert("aij")
     L = PETSc.KSP().create(base.getComm())
     L.setType("preonly")
@@ -191,7 +192,7 @@ def local_correction(systems, variants=((0.3, 1), (0.3, 2), (0.1, 1))) -> dict:
     out = {}
     for threshold, layers in variants:
         rows = []
-        for A, b in systems[1:]:
+        for (A, b), reference in zip(systems[1:], references[1:], strict=True):
             aij = A.convert("aij")
             nodes = changed_nodes(base, aij, threshold, layers)
             context = LocalCorrection(L, aij, nodes)
@@ -200,10 +201,11 @@ def local_correction(systems, variants=((0.3, 1), (0.3, 2), (0.1, 1))) -> dict:
                 pc.setType(PETSc.PC.Type.PYTHON)
                 pc.setPythonContext(context)
 
-            _, its, _, _ = _fgmres(aij, b, setup)
+            x, its, _, _ = _fgmres(aij, b, setup)
             rows.append(
                 {
                     "iterations": its,
+                    "relative_error": relative_error(x, reference),
                     "node_share": len(nodes) / (aij.getSize()[0] // 3),
                     "local_lu_cpu_ms": 1e3 * context.cpu,
                 }
@@ -320,7 +322,7 @@ def main(argv=None):
     clear_ilu()
     costs = factorisation_costs(*systems[0])
     print("factorisation", json.dumps(costs), flush=True)
-    local = local_correction(systems)
+    local = local_correction(systems, references)
     split = fieldsplit(systems, references)
     print("fieldsplit", json.dumps(split), flush=True)
     result = {

@@ -231,6 +231,21 @@ class SolverConfig:
             leaves to FGMRES: on the bubbling bed of bench/coupled_step.py (``ksp_rtol`` 1e-3,
             30 steps) 81-91 FGMRES iterations and 1-2 factorisations against 137 and 4, the
             fluid's time down by a fifth (fluid/README.md).
+        lagged_lu_local: with ``"lagged_lu"``, None (the default) or a relative change in
+            (0, 1]: each solve with a lagged LU that is older than the current Jacobian is then
+            followed, in place of the ILU(0), by an exact solve of the current Jacobian on the
+            nodes whose rows changed by more than this since the factorisation (relative
+            2-norm, the largest of a node's rows), grown by one layer of neighbours (on each
+            rank, its own nodes). The LU then survives a drift that is large but local: the
+            bubbling bed of bench/coupled_step.py, steps 3-102, 0.3, ``lagged_lu_max_its`` 8:
+            9 factorisations instead of 35, the fluid 121.9 instead of 160.7 ms a step. At
+            ``ksp_rtol`` 1e-3 its updates are up to 8 % off an exact solve (an LU four steps
+            old) against the ILU's 0.4 %; at 1e-4, 0.2 % (fluid/README.md). Set
+            ``lagged_lu_max_its`` to about 8 with it: the local solve leaves about 5
+            iterations at 1e-3.
+        lagged_lu_local_share: with ``lagged_lu_local``, the share of the nodes, in (0, 1),
+            above which the LU is refactorised instead of solving on the marked nodes (their
+            factorisation then costs about as much as the whole one's).
         reuse_factorisation: keep the Jacobian of the first Newton iteration of a step
             (``snes_lag_jacobian -2`` style) for the later iterations.
         newton: ``"converged"`` (Newton to ``rtol``/``atol``, the default) or ``"single"``:
@@ -251,6 +266,8 @@ class SolverConfig:
     ksp_rtol: float = 1e-8
     lagged_lu_max_its: int = 8
     lagged_lu_ilu: bool = True
+    lagged_lu_local: float | None = None
+    lagged_lu_local_share: float = 0.3
     reuse_factorisation: bool = False
     newton: Literal["converged", "single"] = "converged"
     petsc_options: dict[str, str] = field(default_factory=dict)
@@ -268,6 +285,14 @@ class SolverConfig:
             )
         if not isinstance(self.lagged_lu_ilu, bool):
             raise ValueError(f"lagged_lu_ilu: must be True or False (got {self.lagged_lu_ilu!r})")
+        local = self.lagged_lu_local
+        if local is not None and not (
+            isinstance(local, (int, float)) and not isinstance(local, bool) and 0 < local <= 1
+        ):
+            raise ValueError(f"lagged_lu_local: must be None or in (0, 1] (got {local!r})")
+        share = self.lagged_lu_local_share
+        if not (isinstance(share, (int, float)) and not isinstance(share, bool) and 0 < share < 1):
+            raise ValueError(f"lagged_lu_local_share: must be in (0, 1) (got {share!r})")
         for name in ("rtol", "atol", "ksp_rtol"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 <= value < 1):
@@ -291,6 +316,8 @@ class SolverConfig:
                 self.ksp_rtol,
                 self.lagged_lu_max_its,
                 self.lagged_lu_ilu,
+                self.lagged_lu_local,
+                self.lagged_lu_local_share,
                 self.reuse_factorisation,
                 self.newton,
                 tuple(sorted(self.petsc_options.items())),

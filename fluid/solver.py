@@ -124,17 +124,35 @@ class LaggedFactorisation:
     Jacobian and M its ILU(0) (PETSc's ``bjacobi``: one block per rank), refreshed whenever J
     is: the LU carries the global coupling, which changes slowly, and the ILU the local drift of
     J since the factorisation, in the rows of the nodes that grains crossed (SolverConfig).
-    Options prefixes: ``fluid_lu_`` (the LU), ``fluid_ilu_`` (the correction).
+    With ``local`` (``SolverConfig.lagged_lu_local``, a relative change) the correction is
+    instead an exact solve of J on the nodes whose rows changed by more than that since the
+    factorisation, and one layer of neighbours (``fluid.local_correction``), rebuilt with J;
+    when they are more than ``local_share`` of the nodes, J is refactorised instead.
+    ``local_factorisations`` counts those solves' factorisations.
+    Options prefixes: ``fluid_lu_`` (the LU), ``fluid_ilu_`` (the ILU correction),
+    ``fluid_local_`` (the local solve).
     """
 
     RATE_CHANGE = 0.1
 
-    def __init__(self, comm, max_its: int, ilu: bool = False):
+    def __init__(
+        self,
+        comm,
+        max_its: int,
+        ilu: bool = False,
+        local: float | None = None,
+        local_share: float = 0.3,
+    ):
+        self.comm = comm
         self.max_its = max_its
         self.ksp = PETSc.KSP().create(comm)
         self.ksp.setOptionsPrefix("fluid_lu_")
-        self.ilu = ilu
+        self.ilu = ilu and local is None
         self.correction = None
+        self.local_threshold, self.local_share = local, local_share
+        self.local = None  # fluid.local_correction.LocalSolve of the current Jacobian
+        self.local_factorisations = 0
+        self._base_values = None  # the factorised Jacobian's CSR values (local correction)
         self.matrix = None
         self.requested, self.fresh, self.factorisations = True, False, 0
         self.rate = None  # the time-derivative coefficient of the factorised Jacobian (1/s)
@@ -151,6 +169,9 @@ class LaggedFactorisation:
 
     def setUp(self, pc) -> None:  # noqa: N802 (petsc4py's name)
         operator, _ = pc.getOperators()
+        self.local = None
+        if self.local_threshold is not None and not self.requested:
+            self._build_local(operator)  # or requests the LU when too many nodes changed
         if self.ilu:
             if self.correction is None:
                 self.correction = PETSc.PC().create(operator.getComm())
@@ -173,9 +194,36 @@ class LaggedFactorisation:
         self.requested, self.fresh = False, True
         self.factorisations += 1
         self.rate = self._next_rate
+        if self.local_threshold is not None:
+            self._base_values = self.matrix.getValuesCSR()[2]
+
+    def _build_local(self, operator) -> None:
+        """The local solve on the nodes whose rows changed since the factorisation; a request
+        for the LU instead when they are more than ``local_share`` of the nodes."""
+        from fluid.local_correction import LocalSolve, changed_nodes
+
+        block = operator.getBlockSize()
+        row_ptr, columns, values = operator.getValuesCSR()
+        first = operator.getOwnershipRange()[0]
+        marked = changed_nodes(
+            row_ptr, columns, values, self._base_values, self.local_threshold, first, block
+        )
+        count = self.comm.allreduce(int(marked.sum()), op=MPI.SUM)
+        if count > self.local_share * (operator.getSize()[0] // block):
+            self.requested = True
+        elif count > 0:
+            nodes = first // block + np.flatnonzero(marked)
+            solver = self.ksp.getPC().getFactorSolverType()
+            if self.comm.size > 1 and solver == "petsc":  # PETSc's own LU is serial
+                solver = "mumps"
+            self.local = LocalSolve(operator, nodes, block, solver)
+            self.local_factorisations += 1
 
     def apply(self, pc, x, y) -> None:
         self.ksp.solve(x, y)
+        if self.local is not None:
+            self.local.correct(x, y)
+            return
         if self.correction is None:
             return
         operator, _ = pc.getOperators()
@@ -414,7 +462,11 @@ class FluidSolver:
         self.factorisation = None
         if cfg.linear == "lagged_lu":
             self.factorisation = LaggedFactorisation(
-                self.comm, cfg.lagged_lu_max_its, cfg.lagged_lu_ilu
+                self.comm,
+                cfg.lagged_lu_max_its,
+                cfg.lagged_lu_ilu,
+                cfg.lagged_lu_local,
+                cfg.lagged_lu_local_share,
             )
             pc = self.snes.getKSP().getPC()
             pc.setType(PETSc.PC.Type.PYTHON)

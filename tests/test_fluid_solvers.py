@@ -121,6 +121,51 @@ def test_the_ilu_correction_of_the_lagged_lu_cuts_the_iterations_of_a_drifting_j
     assert corrected.factorisation.factorisations < plain.factorisation.factorisations
 
 
+def _moving_drag_run(**solver):
+    """The water-only lid-driven box (finer cells) crossed by a disk of stiff drag (K dt / rho
+    = 20, 3 mm across) moving by 0.6 mm a step: a drift of the Jacobian that is large but
+    local, as where grains move fast. One Newton iteration per step."""
+    domain = build_mesh(MeshSpec(dim=2, size=(0.02, 0.02), cell_size=5e-4), MPI.COMM_WORLD)
+    walls = {name: BoundaryCondition("no_slip") for name in ("bottom", "left", "right")}
+    config = FluidConfig(
+        phases=(WATER,),
+        boundaries={**walls, "top": BoundaryCondition("velocity", velocity=("0.01", "0"))},
+        solver=SolverConfig(linear="lagged_lu", newton="single", ksp_rtol=1e-10, **solver),
+    )
+    fluid = FluidSolver(domain, config)
+    x = fluid.drag.function_space.tabulate_dof_coordinates()
+    stats = []
+    for k in range(12):
+        centre = np.array([0.004 + 6e-4 * k, 0.01])
+        inside = np.linalg.norm(x[:, :2] - centre, axis=1) < 1.5e-3
+        fluid.drag.x.array[:] = np.where(inside, 1e7, 0.0)
+        stats.append(fluid.step(2e-3))
+    return fluid, stats, np.concatenate([fluid.v.x.array, fluid.p.x.array])
+
+
+@pytest.mark.mpi
+def test_the_local_correction_keeps_a_lagged_lu_through_a_moving_drag():
+    # measured (1 rank): ILU 4 LUs, 205 iterations (up to 40 a step); local 1 LU, 11 local
+    # solves, 113 iterations (9-11 a step at ksp_rtol 1e-10)
+    ilu, ilu_stats, u_ilu = _moving_drag_run(lagged_lu_max_its=20)
+    local, stats, u_local = _moving_drag_run(lagged_lu_max_its=20, lagged_lu_local=0.3)
+    _, _, u_ref = _moving_drag_run(lagged_lu_max_its=1, lagged_lu_ilu=False)
+    comm = MPI.COMM_WORLD
+    scale = comm.allreduce(float(np.abs(u_ref).max()), MPI.MAX)
+    for u in (u_ilu, u_local):
+        assert comm.allreduce(float(np.abs(u - u_ref).max()), MPI.MAX) < 1e-7 * scale
+    lagged, corrected = ilu.factorisation, local.factorisation
+    if comm.rank == 0:
+        print(
+            f"\nILU: {lagged.factorisations} LUs, {sum(s.linear_its for s in ilu_stats)} its; "
+            f"local: {corrected.factorisations} LUs, {corrected.local_factorisations} local, "
+            f"{sum(s.linear_its for s in stats)} its"
+        )
+    assert corrected.local_factorisations > 0
+    assert corrected.factorisations < lagged.factorisations
+    assert sum(s.linear_its for s in stats) < sum(s.linear_its for s in ilu_stats)
+
+
 def test_bad_solver_values_name_their_field():
     with pytest.raises(ValueError, match=r"^linear: must be 'mumps', 'lagged_lu' or"):
         SolverConfig(linear="lu")
@@ -128,6 +173,12 @@ def test_bad_solver_values_name_their_field():
         SolverConfig(lagged_lu_max_its=0)
     with pytest.raises(ValueError, match=r"^lagged_lu_ilu: must be True or False"):
         SolverConfig(lagged_lu_ilu=1)
+    for bad in (0.0, 1.5, True, "0.3"):
+        with pytest.raises(ValueError, match=r"^lagged_lu_local: must be None or in \(0, 1\]"):
+            SolverConfig(lagged_lu_local=bad)
+    for bad in (0.0, 1.0, -0.1):
+        with pytest.raises(ValueError, match=r"^lagged_lu_local_share: must be in \(0, 1\)"):
+            SolverConfig(lagged_lu_local_share=bad)
 
 
 @pytest.mark.mpi

@@ -43,7 +43,8 @@ bench: $(VENV)/.sparge-installed
 
 # the coupled step against MigFlow 1.4 (3-10 min by machine; bench/results/coupled_step_single_best.json)
 bench-coupled: $(VENV)/.sparge-installed
-	$(PY) bench/coupled_step.py --newton single --linear lagged_petsc_lu:4 \
+	$(PY) bench/coupled_step.py --newton single \
+		--linear depot=lagged_petsc_lu:4,bubbling_bed=lagged_petsc_lu:4:0.3 \
 		--ksp-rtol 1e-3 --rounds 5 --out bench/results/coupled_step_single_best.json
 
 fresh-clone-check:

@@ -232,17 +232,20 @@ class SolverConfig:
             30 steps) 81-91 FGMRES iterations and 1-2 factorisations against 137 and 4, the
             fluid's time down by a fifth (fluid/README.md).
         lagged_lu_local: with ``"lagged_lu"``, None (the default) or a relative change in
-            (0, 1]: each solve with a lagged LU that is older than the current Jacobian is then
-            followed, in place of the ILU(0), by an exact solve of the current Jacobian on the
-            nodes whose rows changed by more than this since the factorisation (relative
-            2-norm, the largest of a node's rows), grown by one layer of neighbours (on each
-            rank, its own nodes). The LU then survives a drift that is large but local: the
-            bubbling bed of bench/coupled_step.py, steps 3-102, 0.3, ``lagged_lu_max_its`` 8:
-            9 factorisations instead of 35, the fluid 121.9 instead of 160.7 ms a step. At
-            ``ksp_rtol`` 1e-3 its updates are up to 8 % off an exact solve (an LU four steps
-            old) against the ILU's 0.4 %; at 1e-4, 0.2 % (fluid/README.md). Set
-            ``lagged_lu_max_its`` to about 8 with it: the local solve leaves about 5
-            iterations at 1e-3.
+            (0, 1]: where the lagged LU no longer holds, a local correction keeps it. After a
+            step of more than ``lagged_lu_max_its`` iterations (which would otherwise request
+            a factorisation), each solve with the LU is followed, in place of the ILU(0), by an
+            exact solve of the current Jacobian on the nodes whose rows changed by more than
+            this since the factorisation (relative 2-norm, the largest of a node's rows),
+            grown by one layer of neighbours (on each rank, its own nodes), at a tenth of
+            ``ksp_rtol``; until a step needs more than 3 times ``lagged_lu_max_its`` or the
+            nodes pass ``lagged_lu_local_share``. With ``lagged_lu_ilu`` off it is on from the
+            start. The bubbling bed of bench/coupled_step.py, steps 3-102, 0.3 (sparge alone):
+            9 factorisations instead of 35, fluid 130 instead of 166 ms a step; steps 3-32
+            cost a quarter more fluid (fluid/README.md). Its updates at a tenth of ``ksp_rtol``
+            1e-3 were at most 0.18 % off an exact solve with an LU up to four steps old in the
+            plug (0.4 % for the ILU one step old, at 1e-3; at 1e-3 the local solve's were up to
+            8 %).
         lagged_lu_local_share: with ``lagged_lu_local``, the share of the nodes, in (0, 1),
             above which the LU is refactorised instead of solving on the marked nodes (their
             factorisation then costs about as much as the whole one's).

@@ -124,16 +124,25 @@ class LaggedFactorisation:
     Jacobian and M its ILU(0) (PETSc's ``bjacobi``: one block per rank), refreshed whenever J
     is: the LU carries the global coupling, which changes slowly, and the ILU the local drift of
     J since the factorisation, in the rows of the nodes that grains crossed (SolverConfig).
-    With ``local`` (``SolverConfig.lagged_lu_local``, a relative change) the correction is
-    instead an exact solve of J on the nodes whose rows changed by more than that since the
+    With ``local`` (``SolverConfig.lagged_lu_local``, a relative change) the correction can
+    instead be an exact solve of J on the nodes whose rows changed by more than that since the
     factorisation, and one layer of neighbours (``fluid.local_correction``), rebuilt with J;
-    when they are more than ``local_share`` of the nodes, J is refactorised instead.
-    ``local_factorisations`` counts those solves' factorisations.
+    when they are more than ``local_share`` of the nodes, J is refactorised instead. With the
+    ILU on, this local mode replaces the refactorisation that a step of more than ``max_its``
+    iterations would request, and lasts until the next factorisation (requested after a step of
+    more than ``LOCAL_ITS_SCALE`` times ``max_its``); with the ILU off it is always on. In local
+    mode FGMRES stops at ``LOCAL_RTOL_SCALE`` times ``ksp_rtol`` (``rtol_scale``): at 1e-3 the
+    local mode's updates were up to 8 % off an exact solve (an LU four steps old, the bubbling
+    bed's plug), at 1e-4 at most 0.18 %, against 0.4 % for the ILU-corrected LU one step old
+    at 1e-3 (bench/lagged_lu_staleness.py). ``local_factorisations`` counts the local solves'
+    factorisations.
     Options prefixes: ``fluid_lu_`` (the LU), ``fluid_ilu_`` (the ILU correction),
     ``fluid_local_`` (the local solve).
     """
 
     RATE_CHANGE = 0.1
+    LOCAL_RTOL_SCALE = 0.1
+    LOCAL_ITS_SCALE = 3
 
     def __init__(
         self,
@@ -147,10 +156,11 @@ class LaggedFactorisation:
         self.max_its = max_its
         self.ksp = PETSc.KSP().create(comm)
         self.ksp.setOptionsPrefix("fluid_lu_")
-        self.ilu = ilu and local is None
+        self.ilu = ilu
         self.correction = None
         self.local_threshold, self.local_share = local, local_share
         self.local = None  # fluid.local_correction.LocalSolve of the current Jacobian
+        self.local_mode = local is not None and not ilu
         self.local_factorisations = 0
         self._base_values = None  # the factorised Jacobian's CSR values (local correction)
         self.matrix = None
@@ -170,9 +180,9 @@ class LaggedFactorisation:
     def setUp(self, pc) -> None:  # noqa: N802 (petsc4py's name)
         operator, _ = pc.getOperators()
         self.local = None
-        if self.local_threshold is not None and not self.requested:
+        if self.local_mode and not self.requested:
             self._build_local(operator)  # or requests the LU when too many nodes changed
-        if self.ilu:
+        if self.ilu and not self.local_mode:
             if self.correction is None:
                 self.correction = PETSc.PC().create(operator.getComm())
                 self.correction.setOptionsPrefix("fluid_ilu_")
@@ -196,6 +206,12 @@ class LaggedFactorisation:
         self.rate = self._next_rate
         if self.local_threshold is not None:
             self._base_values = self.matrix.getValuesCSR()[2]
+            self.local_mode = not self.ilu
+
+    @property
+    def rtol_scale(self) -> float:
+        """The factor on ``ksp_rtol`` for the coming solve (``LOCAL_RTOL_SCALE`` in local mode)."""
+        return self.LOCAL_RTOL_SCALE if self.local_mode else 1.0
 
     def _build_local(self, operator) -> None:
         """The local solve on the nodes whose rows changed since the factorisation; a request
@@ -234,7 +250,14 @@ class LaggedFactorisation:
         y.axpy(1.0, d)
 
     def after_solve(self, newton_its: int, linear_its: int) -> None:
-        if linear_its > self.max_its * max(newton_its, 1):
+        limit = self.max_its * max(newton_its, 1)
+        if self.local_mode:
+            limit *= self.LOCAL_ITS_SCALE
+        if linear_its <= limit:
+            return
+        if self.local_threshold is not None and not self.local_mode:
+            self.local_mode = True  # the ILU no longer holds: correct locally, keep the LU
+        else:
             self.requested = True
 
 
@@ -437,6 +460,7 @@ class FluidSolver:
         apply_options(self._options)
         self.snes.setFromOptions()
         clear_options(self._options)
+        self._ksp_rtol = self.snes.getKSP().getTolerances()[0]  # options', command line's
         if cfg.linear == "fieldsplit":
             self.snes.getKSP().getPC().setFieldSplitIS(*fieldsplit_sets(self.W, self._maps))
         self._timing = {"assembly": 0.0}
@@ -722,6 +746,8 @@ class FluidSolver:
         if self.factorisation is not None:
             self.factorisation.fresh = False
             self.factorisation.set_rate(coeffs[0] / dt)
+            rtol = self._ksp_rtol * self.factorisation.rtol_scale
+            self.snes.getKSP().setTolerances(rtol=rtol)
         apply_options(self._options)
         try:
             self.problem.solve()

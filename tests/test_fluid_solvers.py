@@ -145,25 +145,30 @@ def _moving_drag_run(**solver):
 
 @pytest.mark.mpi
 def test_the_local_correction_keeps_a_lagged_lu_through_a_moving_drag():
-    # measured (1 rank): ILU 4 LUs, 205 iterations (up to 40 a step); local 1 LU, 11 local
-    # solves, 113 iterations (9-11 a step at ksp_rtol 1e-10)
-    ilu, ilu_stats, u_ilu = _moving_drag_run(lagged_lu_max_its=20)
-    local, stats, u_local = _moving_drag_run(lagged_lu_max_its=20, lagged_lu_local=0.3)
+    # measured (1 rank), FGMRES iterations a step: ILU 1, 17, 1, 15, ... (6 LUs); with the
+    # local correction after the ILU fails 1, 17, 11, 10, ... (1 LU, 10 local solves, at a
+    # tenth of ksp_rtol); with it from the start 1, 10, 11, ... (1 LU, 11 local solves)
+    ilu, ilu_stats, u_ilu = _moving_drag_run(lagged_lu_max_its=8)
+    after, after_stats, u_after = _moving_drag_run(lagged_lu_max_its=8, lagged_lu_local=0.3)
+    always, _, u_always = _moving_drag_run(
+        lagged_lu_max_its=8, lagged_lu_local=0.3, lagged_lu_ilu=False
+    )
     _, _, u_ref = _moving_drag_run(lagged_lu_max_its=1, lagged_lu_ilu=False)
     comm = MPI.COMM_WORLD
     scale = comm.allreduce(float(np.abs(u_ref).max()), MPI.MAX)
-    for u in (u_ilu, u_local):
+    for u in (u_ilu, u_after, u_always):
         assert comm.allreduce(float(np.abs(u - u_ref).max()), MPI.MAX) < 1e-7 * scale
-    lagged, corrected = ilu.factorisation, local.factorisation
+    lagged = ilu.factorisation
     if comm.rank == 0:
-        print(
-            f"\nILU: {lagged.factorisations} LUs, {sum(s.linear_its for s in ilu_stats)} its; "
-            f"local: {corrected.factorisations} LUs, {corrected.local_factorisations} local, "
-            f"{sum(s.linear_its for s in stats)} its"
-        )
-    assert corrected.local_factorisations > 0
-    assert corrected.factorisations < lagged.factorisations
-    assert sum(s.linear_its for s in stats) < sum(s.linear_its for s in ilu_stats)
+        print(f"\nILU: {lagged.factorisations} LUs, its {[s.linear_its for s in ilu_stats]}")
+        for name, run in (("after the ILU", after), ("always", always)):
+            f = run.factorisation
+            print(f"local {name}: {f.factorisations} LUs, {f.local_factorisations} local")
+    # the ILU serves until a step needs more than lagged_lu_max_its iterations
+    assert [s.linear_its for s in after_stats[:2]] == [s.linear_its for s in ilu_stats[:2]]
+    for run in (after, always):
+        assert run.factorisation.local_factorisations > 0
+        assert run.factorisation.factorisations < lagged.factorisations
 
 
 def test_bad_solver_values_name_their_field():

@@ -1,7 +1,8 @@
-"""A prototype, measured in the coupled run: the lagged LU of the fluid with an exact solve on
-the nodes whose Jacobian rows changed most since the factorisation, in place of the ILU(0)
-correction, in the bubbling bed's plug (steps 77-100 from bench/bubbling_bed_late.py's
-checkpoint of step 75).
+"""The prototype of ``SolverConfig.lagged_lu_local`` (fluid/local_correction.py is the built-in
+version), measured in the coupled run: the lagged LU of the fluid with an exact solve on the
+nodes whose Jacobian rows changed most since the factorisation, in place of the ILU(0)
+correction at every stale step, in the bubbling bed's plug (steps 77-100 from
+bench/bubbling_bed_late.py's checkpoint of step 75).
 
     python bench/lagged_lu_local_correction.py [--checkpoint FILE.h5] [--steps 24]
                                                [--variants base,0.3:1:0.3,...] [--out FILE.json]
@@ -12,9 +13,10 @@ one, grows the set by LAYERS layers of neighbours, and factorises the current Ja
 (PETSc's LU, as the bench's lagged LU); one application is y = L^-1 b, then y += P S^-1 P^T
 (b - J y). When the set holds more than CAP of the nodes, the global LU is refreshed instead,
 and after a step of more than 8 FGMRES iterations (the bench's rule otherwise refactorises
-after 4). ``base`` is the code as it is. Serial only: the marking reads the matrices' rows on
-one rank, and through petsc4py's ``getValuesCSR``, which costs tens of ms for a BAIJ matrix
-(``mark_ms``, reported apart: a built-in version would compute it in a kernel).
+after 4). ``base`` is the code as it is. Serial only. The marking (``mark_ms``, reported
+apart: about 27 ms) reads both matrices' rows through petsc4py's ``getValuesCSR`` (about 6 ms
+each for these BAIJ matrices) and compares them in NumPy; the built-in version reads the
+current rows once a step and marks them in one numba pass.
 
 Per variant (one process, each from the same checkpoint): CPU ms per step of the fluid and of
 the whole step, factorisations, FGMRES iterations per step, local factorisations and their mean

@@ -241,11 +241,11 @@ class SolverConfig:
             ``ksp_rtol``; until a step needs more than 3 times ``lagged_lu_max_its`` or the
             nodes pass ``lagged_lu_local_share``. With ``lagged_lu_ilu`` off it is on from the
             start. The bubbling bed of bench/coupled_step.py, steps 3-102, 0.3 (sparge alone):
-            9 factorisations instead of 35, fluid 130 instead of 166 ms a step; steps 3-32
-            cost a quarter more fluid (fluid/README.md). Its updates at a tenth of ``ksp_rtol``
-            1e-3 were at most 0.18 % off an exact solve with an LU up to four steps old in the
-            plug (0.4 % for the ILU one step old, at 1e-3; at 1e-3 the local solve's were up to
-            8 %).
+            9 factorisations instead of 35, 13-15 % off the fluid and 8-10 % off the step;
+            steps 3-32 cost a quarter more fluid (fluid/README.md). Its updates at a tenth of
+            ``ksp_rtol`` 1e-3 were at most 0.18 % off an exact solve with an LU up to four
+            steps old in the plug (0.4 % for the ILU one step old, at 1e-3; at 1e-3 the local
+            solve's were up to 8 %).
         lagged_lu_local_share: with ``lagged_lu_local``, the share of the nodes, in (0, 1),
             above which the LU is refactorised instead of solving on the marked nodes (their
             factorisation then costs about as much as the whole one's).

@@ -47,6 +47,8 @@ import bubbling_bed_late as late  # noqa: E402
 from coupled_step import PETSC_LU  # noqa: E402
 from results_path import results_path  # noqa: E402
 
+from fluid.local_correction import LocalSolve  # noqa: E402
+from fluid.local_correction import changed_nodes as _changed_nodes  # noqa: E402
 from fluid.options import default_options  # noqa: E402
 from fluid.solver import LaggedFactorisation  # noqa: E402
 
@@ -128,56 +130,30 @@ def relative_error(x, reference) -> float:
 
 
 class LocalCorrection:
-    """PC context: y = L^-1 x, then y += P S^-1 P^T (x - J y), with S the current J on the
-    marked nodes (serial: the bench's scene)."""
+    """PC context: y = L^-1 x, then ``fluid.local_correction.LocalSolve`` on the marked nodes
+    of the current J (MUMPS; serial: the bench's scene)."""
 
     def __init__(self, L, J, nodes):
-        self.L, self.J = L, J
-        dofs = (3 * nodes[:, None] + np.arange(3)).ravel().astype(np.int32)
-        self.set = PETSc.IS().createGeneral(dofs)
+        self.L = L
         start = time.process_time()
-        sub = J.createSubMatrix(self.set, self.set)
-        self.sub = PETSc.KSP().create(J.getComm())
-        self.sub.setType("preonly")
-        self.sub.getPC().setType("lu")
-        self.sub.getPC().setFactorSolverType("mumps")
-        self.sub.setOperators(sub)
-        self.sub.setUp()
+        self.local = LocalSolve(J, nodes, 3, "mumps")
         self.cpu = time.process_time() - start
-        self.r, self.rs, self.ds = J.createVecLeft(), sub.createVecLeft(), sub.createVecLeft()
-        self.scatter = PETSc.Scatter().create(self.r, self.set, self.rs, None)
 
     def setUp(self, pc):  # noqa: N802 (petsc4py's name)
         pass
 
     def apply(self, pc, x, y):
         self.L.solve(x, y)
-        self.J.mult(y, self.r)
-        self.r.aypx(-1.0, x)
-        insert, add = PETSc.InsertMode.INSERT, PETSc.InsertMode.ADD
-        self.scatter.scatter(self.r, self.rs, addv=insert, mode=PETSc.ScatterMode.FORWARD)
-        self.sub.solve(self.rs, self.ds)
-        self.scatter.scatter(self.ds, y, addv=add, mode=PETSc.ScatterMode.REVERSE)
+        self.local.correct(x, y)
 
 
 def changed_nodes(base, current, threshold: float, layers: int) -> np.ndarray:
-    """Nodes (block rows of 3) whose rows changed by more than ``threshold`` (relative 2-norm,
-    the largest of the node's three rows) from ``base`` to ``current``, and ``layers`` layers of
-    their neighbours."""
-    rows_ptr, columns, values = current.getValuesCSR()
-    base_values = base.getValuesCSR()[2]
-    n = len(rows_ptr) - 1
-    rows = np.repeat(np.arange(n), np.diff(rows_ptr))
-
-    def norms(v):
-        return np.sqrt(np.bincount(rows, weights=v * v, minlength=n)).reshape(-1, 3).max(axis=1)
-
-    marked = norms(values - base_values) > threshold * norms(values)
-    node_rows, node_columns = rows // 3, columns // 3
-    for _ in range(layers):
-        grown = marked.copy()
-        grown[node_columns[marked[node_rows]]] = True
-        marked = grown
+    """The nodes ``fluid.local_correction.changed_nodes`` marks from ``base`` to ``current``
+    (serial matrices, blocks of 3), with ``layers`` layers of neighbours."""
+    row_ptr, columns, values = current.getValuesCSR()
+    marked = _changed_nodes(
+        row_ptr, columns, values, base.getValuesCSR()[2], threshold, 0, 3, layers
+    )
     return np.flatnonzero(marked)
 
 

@@ -14,11 +14,11 @@ from petsc4py import PETSc
 
 
 @numba.njit(cache=True)
-def changed_nodes(row_ptr, columns, values, base, threshold, first_row, block):
+def changed_nodes(row_ptr, columns, values, base, threshold, first_row, block, layers=1):
     """Per owned node (``block`` rows each), whether max over its rows of |J - J_0| exceeds
     ``threshold`` times max over its rows of |J| (2-norms of the rows; ``values`` and ``base``
-    on the same CSR pattern), grown by one layer: the owned nodes of the columns of a marked
-    node's rows (``columns`` global, rows from ``first_row``)."""
+    on the same CSR pattern), grown by ``layers`` layers: each adds the owned nodes of the
+    columns of a marked node's rows (``columns`` global, rows from ``first_row``)."""
     rows = row_ptr.size - 1
     nodes = rows // block
     change = np.zeros(nodes)
@@ -35,14 +35,16 @@ def changed_nodes(row_ptr, columns, values, base, threshold, first_row, block):
         change[node] = max(change[node], d)
         size[node] = max(size[node], v)
     marked = change > threshold * threshold * size
-    grown = marked.copy()
-    for i in range(rows):
-        if marked[i // block]:
-            for k in range(row_ptr[i], row_ptr[i + 1]):
-                local = columns[k] - first_row
-                if 0 <= local < rows:
-                    grown[local // block] = True
-    return grown
+    for _ in range(layers):
+        grown = marked.copy()
+        for i in range(rows):
+            if marked[i // block]:
+                for k in range(row_ptr[i], row_ptr[i + 1]):
+                    local = columns[k] - first_row
+                    if 0 <= local < rows:
+                        grown[local // block] = True
+        marked = grown
+    return marked
 
 
 class LocalSolve:

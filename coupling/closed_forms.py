@@ -8,6 +8,8 @@
   the pressure gradient at incipient fluidisation.
 - ``minimum_fluidisation_velocity``: the superficial velocity that lifts a fixed bed under a
   given drag law, in this model's force split.
+- ``hindered_settling_velocity``: the settling speed of a uniform suspension in a closed box
+  under a given drag law, in this model's force split (the same balance, seen from the grains).
 """
 
 import math
@@ -110,3 +112,23 @@ def minimum_fluidisation_velocity(
         return drag_coefficient(DRAG_LAWS[law], dim, d, voidage, rho_f, mu, w) * w
 
     return _balance(drag, weight, 1e-9, "minimum_fluidisation_velocity")
+
+
+def hindered_settling_velocity(
+    law: str,
+    dim: int,
+    d: float,
+    rho_p: float,
+    rho_f: float,
+    mu: float,
+    porosity: float,
+    voidage_2d: str = "area",
+    g: float = 9.81,
+) -> float:
+    """Settling speed v (m/s, > 0) of a uniform suspension of porosity ``porosity`` in a closed
+    box under law ``law``, in this model's force split. Zero volume flux, phi u + (1 - phi) v_p
+    = 0, makes the slip v / phi; the grains feel the suspension's pressure gradient, so each
+    grain's drag carries phi V_p (rho_p - rho_f) g: the balance of
+    ``minimum_fluidisation_velocity``, whose superficial U is v. With ``stokes`` (no voidage
+    function) v / v_t = phi^2; with ``di_felice`` about phi^(chi + 1)."""
+    return minimum_fluidisation_velocity(law, dim, d, rho_p, rho_f, mu, porosity, voidage_2d, g)

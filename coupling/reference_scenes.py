@@ -4,18 +4,25 @@
   slip u(x_p) - v_p once steady, against ``closed_forms.terminal_velocity`` of the drag law.
 - ``packed_bed``: a fixed square lattice of disks crossed by a uniform upward flow; the pressure
   gradient in the middle of the bed, against ``closed_forms.ergun_pressure_gradient``.
+- ``suspension``: a uniform lattice of grains filling a closed box, released at rest; the bulk's
+  settling velocity against ``closed_forms.hindered_settling_velocity``, and the mixture's
+  volume flux through a strip of the bulk (zero in a closed box).
 
 Both take the numerical knobs a user trades for speed (fluid time step, grain sub-steps,
 Gauss-Seidel tolerance, cell size) and return the wall time of the stepping (not of the set-up).
 """
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
+import dolfinx
 import numpy as np
+import ufl
 from mpi4py import MPI
 
 import meshes
+from coupling.closed_forms import grain_volume
 from coupling.coupled import CoupledSimulation, CouplingConfig
 from coupling.scene import Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase
@@ -170,3 +177,143 @@ def packed_bed(
     N, Sy, Sp, Syy, Syp = comm.allreduce(sums, MPI.SUM)
     slope = (N * Syp - Sy * Sp) / (N * Syy - Sy**2)
     return PackedBed(gradient=-slope - WATER.density * 9.81, porosity=eps, wall_s=wall)
+
+
+@dataclass(frozen=True)
+class Suspension:
+    """Means over the second half of the steps in a strip of the bulk (settling negative where a
+    sign is kept), with the strip's mean porosity and the stepping's wall time (s, max over ranks).
+
+    Attributes:
+        solid_fraction: the lattice's, 1 - phi of the suspension.
+        grain_velocity: the mean vertical velocity of the grains in the strip, m/s.
+        fluid_flux: the strip average of the fluid's superficial vertical velocity v_y, m/s.
+        solid_flux: the strip average of (1 - phi) u_s,y (u_s the grains' velocity field the fluid
+            is given), m/s.
+        mixture_flux: fluid_flux + solid_flux, m/s (zero in a closed box).
+        pspg_flux: the strip average of the PSPG term's vertical flux (tau_p / rho) R_v,y, m/s:
+            the part of the discrete mass flux that is not v (None with PSPG off).
+        porosity: the strip average of phi.
+    """
+
+    solid_fraction: float
+    grain_velocity: float
+    fluid_flux: float
+    solid_flux: float
+    mixture_flux: float
+    pspg_flux: float | None
+    porosity: float
+    wall_s: float
+
+
+def suspension(
+    dim,
+    phase,
+    d,
+    solid_fraction,
+    *,
+    width=0.01,
+    height=0.02,
+    cell=2.5e-3,
+    dt=2e-3,
+    steps=50,
+    law="di_felice",
+    walls="no_slip",
+    fill=0.9,
+    strip=(0.3, 0.6),
+    fluid=None,
+    comm=MPI.COMM_WORLD,
+) -> Suspension:
+    """A lattice of grains of diameter d (m) at ``solid_fraction`` filling the box from the floor
+    to ``fill`` of its height (m), side walls of kind ``walls`` (a no-slip floor and lid), released
+    at rest in ``phase`` and stepped ``steps`` times by dt (s). The strip is the band of heights
+    ``strip`` (fractions of the filled height): away from the sediment at the floor and from the
+    clear-liquid front at the top. ``fluid``: a ``FluidConfig`` to start from (its phases and
+    boundaries are replaced)."""
+    size = (width, height) + ((width,) if dim == 3 else ())
+    sides = meshes.SIDE_NAMES[dim]
+    bcs = {name: BoundaryCondition(walls if name not in ("bottom", "top") else "no_slip")
+           for name in sides}  # fmt: skip
+    base = fluid if fluid is not None else FluidConfig(phases=(phase,))
+    fluid_config = dataclasses.replace(base, phases=(phase,), boundaries=bcs)
+    spacing = (grain_volume(dim, d) / solid_fraction) ** (1.0 / dim)
+    counts = [max(1, int(width / spacing)), max(1, int(fill * height / spacing))]
+    counts += [counts[0]] * (dim - 2)
+    top = fill * height
+    axes = [(np.arange(n) + 0.5) * (top if k == 1 else width) / n for k, n in enumerate(counts)]
+    x = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
+    fraction = x.shape[0] * grain_volume(dim, d) / (top * width ** (dim - 1))
+    scene = Scene(
+        name="suspension",
+        dim=dim,
+        gravity=(0.0, -9.81) + ((0.0,) if dim == 3 else ()),
+        mesh=meshes.MeshSpec(dim=dim, size=size, cell_size=cell),
+        fluid=fluid_config,
+        grains=GrainsConfig(materials=(Material(density=GLASS),)),
+        coupling=CouplingConfig(drag_law=law),
+        time=TimeConfig(dt=dt, t_end=steps * dt),
+    )
+    state = GrainState.from_radii(x, d / 2, GLASS)
+    sim = CoupledSimulation(scene, comm, grains=state).initialise()
+    y0, y1 = strip[0] * top, strip[1] * top
+    measure = _StripIntegrals(sim.fluid, y0, y1, width ** (dim - 1) * (y1 - y0))
+    rows = []
+    start = time.perf_counter()
+    for k in range(steps):
+        sim.step()
+        if k >= steps // 2:
+            inside = (sim.state.x[:, 1] > y0) & (sim.state.x[:, 1] < y1)
+            rows.append(measure() + (float(sim.state.v[inside, 1].mean()),))
+    wall = comm.allreduce(time.perf_counter() - start, MPI.MAX)
+    fluid_flux, solid_flux, pspg, phi, grain_velocity = np.mean(rows, axis=0)
+    return Suspension(
+        solid_fraction=fraction,
+        grain_velocity=float(grain_velocity),
+        fluid_flux=float(fluid_flux),
+        solid_flux=float(solid_flux),
+        mixture_flux=float(fluid_flux + solid_flux),
+        pspg_flux=None if measure.pspg is None else float(pspg),
+        porosity=float(phi),
+        wall_s=wall,
+    )
+
+
+class _StripIntegrals:
+    """Strip averages (UFL integrals over y0 < y < y1, divided by the strip's volume) of v_y,
+    (1 - phi) u_s,y, the PSPG flux and phi. The PSPG flux is the ``mass.pspg`` term with its
+    pressure test function replaced by a ramp of slope 1 across the strip (0 below, y1 - y0
+    above): the strip average of (tau_p / rho) R_v,y."""
+
+    def __init__(self, fluid, y0, y1, volume):
+        mesh = fluid.mesh
+        y = ufl.SpatialCoordinate(mesh)[1]
+        inside = ufl.conditional(ufl.And(ufl.gt(y, y0), ufl.lt(y, y1)), 1.0, 0.0)
+        dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 6})
+        v, phi, u_s = fluid.v, fluid.phi, fluid.grain_velocity
+        self.forms = [
+            dolfinx.fem.form(inside * v[1] * dx),
+            dolfinx.fem.form(inside * (1 - phi) * u_s[1] * dx),
+            dolfinx.fem.form(inside * phi * dx),
+        ]
+        self.pspg = None
+        if "mass.pspg" in fluid.terms:
+            # a state whose pressure component is the ramp and whose other components are 0
+            ramp = dolfinx.fem.Function(fluid.W)
+            Q, p_dofs = fluid.W.sub(mesh.geometry.dim).collapse()
+            q = dolfinx.fem.Function(Q)
+            q.interpolate(lambda x: np.clip(x[1] - y0, 0.0, y1 - y0))
+            ramp.x.array[p_dofs] = q.x.array
+            term = fluid.terms["mass.pspg"]
+            (test,) = term.arguments()
+            self.pspg = dolfinx.fem.form(ufl.replace(term, {test: ramp}))
+        self.volume, self.comm = volume, mesh.comm
+
+    def __call__(self):
+        """(fluid flux, solid flux, PSPG flux (nan without PSPG), porosity), m/s and 1."""
+
+        def average(form):
+            return self.comm.allreduce(dolfinx.fem.assemble_scalar(form), MPI.SUM) / self.volume
+
+        fluid_flux, solid_flux, phi = (average(f) for f in self.forms)
+        pspg = average(self.pspg) if self.pspg is not None else float("nan")
+        return fluid_flux, solid_flux, pspg, phi

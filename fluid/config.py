@@ -143,6 +143,13 @@ class Stabilisation:
             air-injection demo's dense liquid bed of 0.3 mm grains (sigma about 20 times 2/dt)
             it lets a period-2 mode of the bed grow (grains at 2 v_t within 100 steps at rest,
             tests/test_coupling_loop_stability.py), so it is for gas-fluidised beds.
+        load_in_residual: the nodal grain load enters the strong residual R_v of the PSPG and
+            SUPG terms (and of the consistent concentration flux) as its lumped projection
+            f_n / V_n (N/m^3). Without it R_v lacks the grains' force wherever the load is
+            not zero, and PSPG carries a spurious mass flux (tau_p / rho) R_v, of order
+            (dt / 2) (1 - phi) (rho_p - rho_f) g / rho in a settling suspension: the mixture
+            then leaks volume through the suspension (False: the residual without it, for
+            comparison).
         cellwise: tau_p, tau_c, tau_a and the YZbeta viscosity are averaged over each cell once
             per step (DG0) rather than evaluated at every quadrature point of every Newton
             iteration (False: the quadrature-point expressions; a slower reference).
@@ -158,6 +165,7 @@ class Stabilisation:
     backflow: bool = True
     tau_dt_floor: float = 0.0
     drag_in_tau: bool = False
+    load_in_residual: bool = True
     cellwise: bool = True
 
     def __post_init__(self):

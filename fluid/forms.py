@@ -5,7 +5,7 @@ u = v / phi is the interstitial velocity; D/Dt is the backward Euler or BDF2 dif
 
 Momentum (3), per unit volume, with its strong residual R_v (sources included):
 
-    R_v = rho (Dv/Dt + grad(v) u + v div u) + phi^s grad p + G - f + K (u - u_s)
+    R_v = rho (Dv/Dt + grad(v) u + v div u) + phi^s grad p + G - f - f_g + K (u - u_s)
 
 with the reduced gravity G = phi^s grad p_h - phi rho g (fluid/hydrostatic.py: p is the pressure
 less its hydrostatic part p_h; without the split, G = -phi rho g) and s = 1 when the grains'
@@ -26,8 +26,10 @@ s = 0 otherwise.
     momentum.lsic        sum_e rho tau_c (R_m, div w)_e           [stabilisation.lsic]
 
 The viscous part of R_v is left out: it vanishes for P1 with uniform phi and mu.
-The nodal grain load (a dual vector) is subtracted from the assembled momentum rows in
-fluid/solver.py; it cannot appear in a strong residual.
+The nodal grain load f_n (a dual vector, N) is subtracted from the assembled momentum rows in
+fluid/solver.py (the Galerkin part stays exactly conservative); R_v gets its lumped projection
+f_g = f_n / V_n (N/m^3, ``stabilisation.load_in_residual``), so that a state in which the
+grains' force balances the fluid's is a zero of R_v and PSPG adds no mass flux there.
 
 Mass (2), in conservative (integrated) form so that q = 1 gives the exact volume balance,
 with strong residual R_m = Dphi/Dt + div v - s_m:
@@ -82,6 +84,7 @@ class FormInputs:
     gravity: object  # Constant vector, m/s^2
     drag: object  # K, kg m^-3 s^-1 (P1)
     grain_velocity: object  # u_s, m/s (P1 vector)
+    load_density: object | None = None  # f_g, the grain load's lumped projection, N/m^3
     body_force: object | None = None  # f, N/m^3 (UFL vector)
     mass_source: object | None = None  # s_m, 1/s
     concentration_source: object | None = None  # s_a, 1/s
@@ -164,6 +167,8 @@ def build_terms(f: FormInputs) -> dict[str, ufl.Form]:
     R_v = inertia + pressure_force(p) + reduced_gravity + f.drag * (u - f.grain_velocity)
     if body is not None:
         R_v = R_v - body
+    if f.load_density is not None:
+        R_v = R_v - f.load_density
     R_m = ddt(phi, phi_n, phi_nm1) + ufl.div(v) - s_m
 
     terms: dict[str, ufl.Form] = {}

@@ -84,6 +84,16 @@ class _Assembly:
         self.timing["assembly"] += _time.perf_counter() - start
 
 
+def _nodal_volume(Q) -> np.ndarray:
+    """V_n = integral of the P1 basis function N_n at every local node (ghosts included),
+    m^3 (2D m^2), in the scalar P1 space ``Q``'s numbering."""
+    form = dolfinx.fem.form(ufl.TestFunction(Q) * ufl.dx, jit_options=JIT_OPTIONS)
+    volume = dolfinx.fem.assemble_vector(form)
+    volume.scatter_reverse(dolfinx.la.InsertMode.add)
+    volume.scatter_forward()
+    return volume.array.copy()
+
+
 def _state_spaces(mesh, two_fluids: bool):
     """The state space W, P1 with (v_1..v_d, p[, a]) at each node (block storage), the P1
     spaces of v, p and a, and each one's dof positions in W (local indices, ghosts included)."""
@@ -330,6 +340,11 @@ class FluidSolver:
         self.load = dolfinx.fem.Function(V, name="grain_load")
         self.drag = dolfinx.fem.Function(Q, name="drag_coefficient")
         self.grain_velocity = dolfinx.fem.Function(V, name="grain_velocity")
+        stab = config.stabilisation
+        self.load_density = None  # the load's lumped projection f_n / V_n in R_v, N/m^3
+        if stab.load_in_residual and (stab.pspg or stab.supg):
+            self.load_density = dolfinx.fem.Function(V, name="grain_load_density")
+            self._inverse_nodal_volume = 1.0 / _nodal_volume(Q)
         self.v = dolfinx.fem.Function(V, name="v")
         self.p = dolfinx.fem.Function(Q, name="p")
         self.a = dolfinx.fem.Function(self._spaces[2], name="a") if config.two_fluids else None
@@ -382,6 +397,7 @@ class FluidSolver:
             gravity=self.gravity,
             drag=self.drag,
             grain_velocity=self.grain_velocity,
+            load_density=self.load_density,
             body_force=src.get("momentum"),
             mass_source=src.get("mass"),
             concentration_source=src.get("concentration"),
@@ -614,6 +630,17 @@ class FluidSolver:
         self.hydrostatic.update()
         self._p_h1.interpolate(self.hydrostatic.p_h)
 
+    def _project_load(self):
+        """f_g = f_n / V_n at every node (owned and ghost), from ``load``."""
+        if self.load_density is None:
+            return
+        bs = self.load.function_space.dofmap.index_map_bs
+        values = self.load_density.x.array.reshape(-1, bs)
+        np.multiply(
+            self.load.x.array.reshape(-1, bs), self._inverse_nodal_volume[:, None], out=values
+        )
+        self.load_density.x.scatter_forward()
+
     # ----------------------------------------------------------------- stepping
     def step(self, dt: float) -> StepStats:
         """Advance by ``dt`` seconds (with halved sub-steps on failure if ``time.adaptive``).
@@ -624,6 +651,7 @@ class FluidSolver:
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt: must be > 0 s (got {dt!r})")
         scheme = self.config.time
+        self._project_load()
         phi_start = self.phi_n.x.array.copy()
         phi_end = self.phi.x.array.copy()
         t_start, t_end = self.t, self.t + dt

@@ -11,9 +11,17 @@
 #
 # **What it shows.** One grain (``--set case.count=1``, the default) released at rest in a
 # closed box of liquid accelerates until the fluid force balances its buoyant weight and then
-# settles at its terminal velocity; with ``--set case.count=N`` the grains form a suspension at
-# the solid fraction ``case.solid_fraction`` and settle together, slower than one alone (the
-# hindered settling of Richardson–Zaki, here through Di Felice's voidage function).
+# settles at its terminal velocity. With ``--set case.count=N`` the grains form a suspension at
+# the solid fraction ``case.solid_fraction`` that fills the box from the floor up (to the
+# height N grains need, at most 0.9 of the box) and settles together, slower than one grain
+# alone: hindered settling. In a closed box the liquid the grains displace flows up through
+# them, so the slip is v / phi, and the grains feel the suspension's pressure gradient; the
+# bulk then settles at ``coupling.closed_forms.hindered_settling_velocity``, phi^2 v_t with
+# ``stokes`` and about phi^(chi + 1) v_t with ``di_felice`` (Richardson–Zaki's form). The
+# summary gives the bulk's velocity (the grains in the band 0.3-0.6 of the suspension's
+# height, away from the sediment and from the clear-liquid front), the closed form, and the
+# exponents n of v / v_t = phi^n fitted to each. Run long enough, the front reaches the bulk:
+# ``case.duration`` of a few 0.1 s keeps the measurement in the uniform suspension.
 #
 # **Equations.** A grain of diameter d and volume V_p receives the drag of the selected law
 # (``coupling.drag``; Di Felice by default) and the generalised buoyancy -V_p grad p:
@@ -37,7 +45,12 @@ import numpy as np
 
 import meshes
 from coupling.cli import demo_main
-from coupling.closed_forms import grain_volume, reynolds, terminal_velocity
+from coupling.closed_forms import (
+    grain_volume,
+    hindered_settling_velocity,
+    reynolds,
+    terminal_velocity,
+)
 from coupling.coupled import CoupledSimulation, CouplingConfig
 from coupling.scene import OutputConfig, Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase
@@ -52,7 +65,7 @@ class Case:
     dim: 2 (disks per unit depth) or 3 (spheres).
     diameter: grain diameter, m.
     grain_density, fluid_density: kg/m^3; fluid_viscosity: Pa s.
-    solid_fraction: volume fraction of the suspension's region (count > 1), in (0, 0.4].
+    solid_fraction: volume fraction of the suspension (count > 1), in (0, 0.4].
     width: box width (and depth in 3D), m; aspect_ratio: height / width.
     cell_size: mesh cell size, m (larger than the grains).
     dt: fluid time step, s; duration: simulated time, s (shortened so grains fall at most
@@ -146,31 +159,36 @@ def build_scene(case: Case, quick: bool) -> Scene:
 # %% [markdown]
 # ## Placing the grains
 # One grain starts on the box's axis, a tenth of the height below the top (slightly off the
-# mesh's symmetry lines). A suspension fills a band below the top whose height gives the
-# requested solid fraction, by random sequential addition without overlaps.
+# mesh's symmetry lines). A suspension fills the box from the floor up to the height that gives
+# the requested solid fraction, by random sequential addition without overlaps.
 
 
 # %%
+def suspension_height(case: Case) -> float:
+    """The height (m) that ``case.count`` grains fill at ``case.solid_fraction`` across the box
+    less a grain diameter at each wall."""
+    cross = (case.width - 4 * 0.5 * case.diameter) ** (case.dim - 1)
+    return case.count * grain_volume(case.dim, case.diameter) / (case.solid_fraction * cross)
+
+
 def place_grains(case: Case) -> np.ndarray:
     dim, r = case.dim, 0.5 * case.diameter
     top = 0.9 * case.height
+    band = suspension_height(case)
     if case.count == 1:
         x = [0.5 * case.width + 0.0123 * case.cell_size, top]
         if dim == 3:
             x.append(0.5 * case.width + 0.0077 * case.cell_size)
         return np.array([x])
-    cross = case.width - 4 * r
-    area = cross ** (dim - 1)
-    band = case.count * grain_volume(dim, case.diameter) / (case.solid_fraction * area)
-    if band > 0.6 * case.height:
+    if band > 0.9 * case.height:
         raise ValueError(
-            f"count: {case.count} grains at solid_fraction {case.solid_fraction} need a band "
-            f"{band:.3g} m high, more than 0.6 of the box ({case.height:.3g} m)"
+            f"count: {case.count} grains at solid_fraction {case.solid_fraction} fill "
+            f"{band:.3g} m, more than 0.9 of the box's height ({case.height:.3g} m)"
         )
     rng = np.random.default_rng(case.seed)
     lo = np.full(dim, 2 * r)
     hi = np.full(dim, case.width - 2 * r)
-    lo[1], hi[1] = top - band, top
+    hi[1] = band
     placed = np.empty((0, dim))
     tries = 0
     while placed.shape[0] < case.count:
@@ -187,7 +205,8 @@ def place_grains(case: Case) -> np.ndarray:
 # %% [markdown]
 # ## Running and measuring
 # The settling velocity of each grain is -v_y; the terminal values are means over the last
-# 30 % of the steps, once the transient (a few relaxation times m / c) has passed.
+# 30 % of the steps, once the transient (a few relaxation times m / c) has passed. A
+# suspension's bulk velocity is the mean over the grains in the band 0.3-0.6 of its height.
 
 
 # %%
@@ -197,11 +216,15 @@ def simulate(scene: Scene, run) -> dict:
     state = GrainState.from_radii(x, 0.5 * case.diameter, case.grain_density)
     sim = CoupledSimulation(scene, run.comm, grains=state)
     sim.initialise()
-    mean_velocity, mean_slip = [], []
+    mean_velocity, mean_slip, bulk_velocity = [], [], []
+    band = suspension_height(case)
 
     def measure(sim, stats):
         fluid_at_grains = sim._sample()
         mean_velocity.append(float(-sim.state.v[:, 1].mean()))
+        y = sim.state.x[:, 1]
+        bulk = (y > 0.3 * band) & (y < 0.6 * band)
+        bulk_velocity.append(float(-sim.state.v[bulk, 1].mean()) if bulk.any() else np.nan)
         mean_slip.append(float((fluid_at_grains.u[:, 1] - sim.state.v[:, 1]).mean()))
 
     sim.run(run, on_step=measure)
@@ -225,8 +248,28 @@ def simulate(scene: Scene, run) -> dict:
         "count": case.count,
         "grains_removed": sim.removed_total,
     }
+    bulk = np.array(bulk_velocity[int(0.7 * v.size) :])
+    if case.count > 1 and bulk.size and np.all(np.isfinite(bulk)):
+        summary.update(_hindered(case, float(bulk.mean()), v_t))
     _plot(run, scene, v, v_t)
     return summary
+
+
+def _hindered(case: Case, bulk: float, v_t: float) -> dict:
+    """The bulk's velocity against the model's closed form, and the exponents n of
+    v / v_t = phi^n of each."""
+    phi = 1.0 - case.solid_fraction
+    closed = hindered_settling_velocity(
+        case.drag_law, case.dim, case.diameter, case.grain_density, case.fluid_density,
+        case.fluid_viscosity, phi,
+    )  # fmt: skip
+    return {
+        "bulk_settling_velocity": bulk,
+        "hindered_settling_velocity": closed,
+        "bulk_relative_error": bulk / closed - 1,
+        "fitted_exponent": float(np.log(bulk / v_t) / np.log(phi)),
+        "model_exponent": float(np.log(closed / v_t) / np.log(phi)),
+    }
 
 
 def _plot(run, scene, v, v_t):

@@ -14,6 +14,7 @@ An existing non-empty folder is never written into: it is moved aside first (to
 """
 
 import csv
+import gc
 import json
 import logging
 import math
@@ -258,6 +259,10 @@ class Run:
 
     def finish(self, summary: dict) -> dict:
         """Write summary.json (with timings), close files, log the timing table (collective)."""
+        # whatever the run left in reference cycles (a demo's first plot keeps its frames in
+        # matplotlib's caught exceptions) is freed here, at the same point on every rank:
+        # PETSc objects must be destroyed collectively
+        gc.collect()
         if self._progress is not None:
             self._progress.close()
         self.history.close()

@@ -188,7 +188,7 @@ def place_grains(case: Case) -> np.ndarray:
     rng = np.random.default_rng(case.seed)
     lo = np.full(dim, 2 * r)
     hi = np.full(dim, case.width - 2 * r)
-    hi[1] = band
+    hi[1] = 2 * r + band  # above a clearance of a radius from the floor
     placed = np.empty((0, dim))
     tries = 0
     while placed.shape[0] < case.count:
@@ -251,6 +251,10 @@ def simulate(scene: Scene, run) -> dict:
     bulk = np.array(bulk_velocity[int(0.7 * v.size) :])
     if case.count > 1 and bulk.size and np.all(np.isfinite(bulk)):
         summary.update(_hindered(case, float(bulk.mean()), v_t))
+    # the first plot parses matplotlib's font patterns, whose caught exceptions keep this
+    # frame in a reference cycle: a simulation still in it would then be destroyed by the
+    # garbage collector at a different moment on each rank (its PETSc objects are collective)
+    del sim
     _plot(run, scene, v, v_t)
     return summary
 

@@ -24,7 +24,7 @@ def _run(demo, comm, out, sets):
 def test_settling_demo_serial_and_parallel_agree(mpi_tmp_path):
     demo = load_demo("settling")
     # grains.h5 is not needed to compare the summaries
-    sets = ["case.count=3", "case.solid_fraction=0.02", "output.grains=false"]
+    sets = ["case.count=200", "case.solid_fraction=0.02", "output.grains=false"]
     world = _run(demo, MPI.COMM_WORLD, mpi_tmp_path / "world", sets)
     alone = _run(demo, MPI.COMM_SELF, mpi_tmp_path / f"self{MPI.COMM_WORLD.rank}", sets)
     for key in ("settling_velocity", "terminal_slip"):

@@ -95,8 +95,10 @@ class CouplingConfig:
 
     Attributes:
         drag_law: one of coupling.drag.DRAG_LAWS.
-        porosity_floor: smallest porosity handed to the fluid, in [0.01, 1); lower values are
-            clipped (logged, counted).
+        porosity_floor: smallest porosity handed to the fluid, in [0.01, 1); the solid that
+            would push a node below it goes to the neighbouring nodes
+            (``coupling.porosity.PorosityParameters.redistribute``), clipped (logged, counted)
+            only where they cannot take it.
         hele_shaw_gap: gap h (m) of a Hele-Shaw cell: wall friction 12 mu v / h^2 on the fluid;
             None: no walls.
         implicit_drag: the grains' drag is implicit in the fluid (K (u - u_s) in its momentum
@@ -395,9 +397,10 @@ class CoupledSimulation:
             report = self.porosity.update(self.location, self.grain_volume, fluid.phi)
             if report.min_porosity < cfg.porosity_floor:
                 log.warning(
-                    "initial porosity %.3g is below the floor %.3g: clipped",
+                    "initial porosity %.3g is below the floor %.3g: %s",
                     report.min_porosity,
                     cfg.porosity_floor,
+                    "clipped" if report.clipped_nodes else "solid moved to neighbouring nodes",
                 )
             for phi in (fluid.phi_n, fluid.phi_nm1):
                 phi.x.array[:] = fluid.phi.x.array

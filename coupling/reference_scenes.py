@@ -184,16 +184,19 @@ class Suspension:
     """Means over the second half of the steps in a strip of the bulk (settling negative where a
     sign is kept), with the strip's mean porosity and the stepping's wall time (s, max over ranks).
 
+    The fluxes are the window's discrete ones (``_StripIntegrals``): each tested with the same
+    P1 window of slope about 1 across the strip (falling to 0 over a cell on either side), so
+    that fluid_flux + solid_flux - pspg_flux is zero when the discrete mixture keeps its volume.
+
     Attributes:
         solid_fraction: the lattice's, 1 - phi of the suspension.
         grain_velocity: the mean vertical velocity of the grains in the strip, m/s.
-        fluid_flux: the strip average of the fluid's superficial vertical velocity v_y, m/s.
-        solid_flux: the strip average of (1 - phi) u_s,y (u_s the grains' velocity field the fluid
-            is given), m/s.
+        fluid_flux: the Galerkin flux of the fluid's superficial velocity v, m/s.
+        solid_flux: the grains' volume flux as the deposited porosity carries it, m/s.
         mixture_flux: fluid_flux + solid_flux, m/s (zero in a closed box).
-        pspg_flux: the strip average of the PSPG term's vertical flux (tau_p / rho) R_v,y, m/s:
-            the part of the discrete mass flux that is not v (None with PSPG off).
-        porosity: the strip average of phi.
+        pspg_flux: the PSPG term's flux (tau_p / rho) (R_v - Pi) through the window, m/s: the
+            part of the discrete mass flux that is not v (None with PSPG off).
+        porosity: the window average of phi.
     """
 
     solid_fraction: float
@@ -222,6 +225,7 @@ def suspension(
     fill=0.9,
     strip=(0.3, 0.6),
     fluid=None,
+    coupling=None,
     comm=MPI.COMM_WORLD,
 ) -> Suspension:
     """A lattice of grains of diameter d (m) at ``solid_fraction`` filling the box from the floor
@@ -229,7 +233,8 @@ def suspension(
     at rest in ``phase`` and stepped ``steps`` times by dt (s). The strip is the band of heights
     ``strip`` (fractions of the filled height): away from the sediment at the floor and from the
     clear-liquid front at the top. ``fluid``: a ``FluidConfig`` to start from (its phases and
-    boundaries are replaced)."""
+    boundaries are replaced); ``coupling``: a ``CouplingConfig`` to start from (its drag law is
+    replaced by ``law``)."""
     size = (width, height) + ((width,) if dim == 3 else ())
     sides = meshes.SIDE_NAMES[dim]
     bcs = {name: BoundaryCondition(walls if name not in ("bottom", "top") else "no_slip")
@@ -250,22 +255,27 @@ def suspension(
         mesh=meshes.MeshSpec(dim=dim, size=size, cell_size=cell),
         fluid=fluid_config,
         grains=GrainsConfig(materials=(Material(density=GLASS),)),
-        coupling=CouplingConfig(drag_law=law),
+        coupling=dataclasses.replace(coupling or CouplingConfig(), drag_law=law),
         time=TimeConfig(dt=dt, t_end=steps * dt),
     )
     state = GrainState.from_radii(x, d / 2, GLASS)
     sim = CoupledSimulation(scene, comm, grains=state).initialise()
     y0, y1 = strip[0] * top, strip[1] * top
-    measure = _StripIntegrals(sim.fluid, y0, y1, width ** (dim - 1) * (y1 - y0))
+    volumes = np.full(x.shape[0], grain_volume(dim, d))
+    measure = _StripIntegrals(sim.fluid, y0, y1, cell)
     rows = []
+    located, velocity = sim.location, sim.state.v[:, 1].copy()
     start = time.perf_counter()
     for k in range(steps):
         sim.step()
         if k >= steps // 2:
-            inside = (sim.state.x[:, 1] > y0) & (sim.state.x[:, 1] < y1)
-            rows.append(measure() + (float(sim.state.v[inside, 1].mean()),))
+            y, v = sim.state.x[:, 1], sim.state.v[:, 1]
+            inside = (y > y0) & (y < y1)
+            # the grains' flux of the step's porosity: positions x^n, velocities of step n
+            rows.append(measure(located, volumes, velocity) + (float(v[inside].mean()),))
+        located, velocity = sim.location, sim.state.v[:, 1].copy()
     wall = comm.allreduce(time.perf_counter() - start, MPI.MAX)
-    fluid_flux, solid_flux, pspg, phi, grain_velocity = np.mean(rows, axis=0)
+    fluid_flux, pspg, phi, solid_flux, grain_velocity = np.mean(rows, axis=0)
     return Suspension(
         solid_fraction=fraction,
         grain_velocity=float(grain_velocity),
@@ -279,41 +289,65 @@ def suspension(
 
 
 class _StripIntegrals:
-    """Strip averages (UFL integrals over y0 < y < y1, divided by the strip's volume) of v_y,
-    (1 - phi) u_s,y, the PSPG flux and phi. The PSPG flux is the ``mass.pspg`` term with its
-    pressure test function replaced by a ramp of slope 1 across the strip (0 below, y1 - y0
-    above): the strip average of (tau_p / rho) R_v,y."""
+    """The strip's discrete volume fluxes, each tested with the same P1 window: Q_h, the P1
+    interpolant of the integral of w (w = 1 in y0 < y < y1, falling linearly to 0 over ``ramp``
+    m on either side), so that dQ_h/dy is about w. Divided by the integral of dQ_h/dy:
 
-    def __init__(self, fluid, y0, y1, volume):
+    - fluid: integral of v . grad Q_h (the Galerkin mass flux);
+    - PSPG: the ``mass.pspg`` term with Q_h as its pressure test function;
+    - grains: sum_p V_p v_p . grad Q~(x_p), Q~ the P1 function of nodal values
+      (integral of N_n Q_h) / V_n: the rate of the integral of (1 - phi) Q_h for the deposited
+      porosity, so fluid + PSPG + grains is zero when the discrete mixture keeps its volume.
+    """
+
+    def __init__(self, fluid, y0, y1, ramp):
         mesh = fluid.mesh
-        y = ufl.SpatialCoordinate(mesh)[1]
-        inside = ufl.conditional(ufl.And(ufl.gt(y, y0), ufl.lt(y, y1)), 1.0, 0.0)
-        dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 6})
-        v, phi, u_s = fluid.v, fluid.phi, fluid.grain_velocity
-        self.forms = [
-            dolfinx.fem.form(inside * v[1] * dx),
-            dolfinx.fem.form(inside * (1 - phi) * u_s[1] * dx),
-            dolfinx.fem.form(inside * phi * dx),
-        ]
+        self.y0, self.y1, self.ramp = y0, y1, ramp
+        self.comm = mesh.comm
+        Q, p_dofs = fluid.W.sub(mesh.geometry.dim).collapse()
+        q = dolfinx.fem.Function(Q)
+        q.interpolate(lambda x: self._integral(x[1]))
+        dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 4})
+        self.volume = self._sum(dolfinx.fem.form(ufl.grad(q)[1] * dx))
+        self.fluid_form = dolfinx.fem.form(ufl.inner(fluid.v, ufl.grad(q)) * dx)
+        self.phi_form = dolfinx.fem.form(ufl.grad(q)[1] * fluid.phi * dx)
+        # Q~ = (M q) / V_n, and its (cellwise constant) vertical gradient at the local cells
+        smooth = dolfinx.fem.Function(Q)
+        mass = dolfinx.fem.assemble_vector(dolfinx.fem.form(q * ufl.TestFunction(Q) * dx))
+        nodal = dolfinx.fem.assemble_vector(dolfinx.fem.form(ufl.TestFunction(Q) * dx))
+        for vector in (mass, nodal):
+            vector.scatter_reverse(dolfinx.la.InsertMode.add)
+            vector.scatter_forward()
+        smooth.x.array[:] = mass.array / nodal.array
+        num_cells = mesh.topology.index_map(mesh.topology.dim).size_local
+        midpoint = np.full((1, mesh.topology.dim), 1.0 / (mesh.topology.dim + 1))
+        gradient = dolfinx.fem.Expression(ufl.grad(smooth)[1], midpoint)
+        self.cell_gradient = gradient.eval(mesh, np.arange(num_cells, dtype=np.int32)).ravel()
         self.pspg = None
         if "mass.pspg" in fluid.terms:
-            # a state whose pressure component is the ramp and whose other components are 0
-            ramp = dolfinx.fem.Function(fluid.W)
-            Q, p_dofs = fluid.W.sub(mesh.geometry.dim).collapse()
-            q = dolfinx.fem.Function(Q)
-            q.interpolate(lambda x: np.clip(x[1] - y0, 0.0, y1 - y0))
-            ramp.x.array[p_dofs] = q.x.array
+            state = dolfinx.fem.Function(fluid.W)  # pressure component Q_h, the others 0
+            state.x.array[p_dofs] = q.x.array
             term = fluid.terms["mass.pspg"]
             (test,) = term.arguments()
-            self.pspg = dolfinx.fem.form(ufl.replace(term, {test: ramp}))
-        self.volume, self.comm = volume, mesh.comm
+            self.pspg = dolfinx.fem.form(ufl.replace(term, {test: state}))
 
-    def __call__(self):
-        """(fluid flux, solid flux, PSPG flux (nan without PSPG), porosity), m/s and 1."""
+    def _integral(self, y):
+        """The integral of w from below the window to y, m."""
+        lo, hi, r = self.y0, self.y1, self.ramp
+        a = np.clip(y - (lo - r), 0.0, r)
+        b = np.clip(y - lo, 0.0, hi - lo)
+        c = np.clip(y - hi, 0.0, r)
+        return a * a / (2 * r) + b + (c - c * c / (2 * r))
 
-        def average(form):
-            return self.comm.allreduce(dolfinx.fem.assemble_scalar(form), MPI.SUM) / self.volume
+    def _sum(self, form):
+        return self.comm.allreduce(dolfinx.fem.assemble_scalar(form), MPI.SUM)
 
-        fluid_flux, solid_flux, phi = (average(f) for f in self.forms)
-        pspg = average(self.pspg) if self.pspg is not None else float("nan")
-        return fluid_flux, solid_flux, pspg, phi
+    def __call__(self, location, volumes, velocity):
+        """(fluid flux, PSPG flux (nan without PSPG), porosity, grains' flux); m/s and 1."""
+        held = location.cells >= 0
+        local = np.sum(volumes[held] * velocity[held] * self.cell_gradient[location.cells[held]])
+        grains = self.comm.allreduce(float(local), MPI.SUM) / self.volume
+        fluid_flux = self._sum(self.fluid_form) / self.volume
+        phi = self._sum(self.phi_form) / self.volume
+        pspg = self._sum(self.pspg) / self.volume if self.pspg is not None else float("nan")
+        return fluid_flux, pspg, phi, grains

@@ -4,15 +4,15 @@ With this model's force split (drag on the interstitial slip, the grains' pressu
 force from the suspension's own pressure, zero net volume flux in a closed box) a uniform
 suspension settles at ``closed_forms.hindered_settling_velocity``: phi^2 v_t with ``stokes``,
 about phi^(chi + 1) v_t with ``di_felice``. ``coupling.reference_scenes.suspension`` fills the box
-with a lattice of grains and measures in a strip of the bulk.
+with a lattice of grains and measures in a window of the bulk.
 
-The stabilised mass equation carries the PSPG flux (tau_p / rho) R_v besides v. Without the
-grains' load in R_v (``stabilisation.load_in_residual = false``) that flux is of order
-(dt / 2) (1 - phi) (rho_p - rho_f) g / rho: measured in the 2D box below at C = 0.2, the
-mixture's strip-averaged volume flux is 1.66 times the grains' own and the suspension settles
-48 % fast; with the load in R_v it is 0.9 % and 0.4 %. What remains grows with C (3 % of the
-grains' flux at C = 0.3, 6 % at 0.4): R_v still lacks the viscous and stabilisation terms that
-only the Galerkin rows have (with free-slip side walls the leak at C = 0.4 halves).
+The stabilised mass equation carries the PSPG flux -(tau_p / rho) R_v besides v, so the mixture's
+volume flux v + (grains' flux) through the window is what PSPG takes away: zero in a closed box
+only where R_v vanishes. Measured in the 2D box below (C = 0.2, dt = 2e-3 s, means over steps
+75-150), over the grains' flux: without the grains' load in R_v +1.66 (the suspension settles
+48 % fast); with it +0.17 %. Step by step it goes from +1.1 % to -1.1 % over that window: what
+R_v keeps is rho dv/dt of the suspension's slow evolution and, in the first 50 steps, of a
+decaying period-2 oscillation of the grains' load (measured over steps 25-50: +1.5 %).
 """
 
 import pytest
@@ -23,11 +23,13 @@ from fluid import FluidConfig
 from fluid.config import Stabilisation
 
 # dim: (grain diameter m, box width m, height m, cell m, steps of 2e-3 s)
-BOXES = {2: (1e-4, 0.01, 0.02, 2.5e-3, 50), 3: (2e-4, 4e-3, 8e-3, 1e-3, 40)}
+BOXES = {2: (1e-4, 0.01, 0.02, 2.5e-3, 50), 3: (1.5e-4, 4e-3, 8e-3, 1e-3, 30)}
 
 
-def _suspension(dim, solid_fraction, law="di_felice", fluid=None):
-    d, width, height, cell, steps = BOXES[dim]
+def _suspension(dim, solid_fraction, law="di_felice", steps=None, **stabilisation):
+    d, width, height, cell, box_steps = BOXES[dim]
+    steps = steps or box_steps
+    fluid = FluidConfig(stabilisation=Stabilisation(**stabilisation))
     return suspension(
         dim, WATER, d, solid_fraction, width=width, height=height, cell=cell, dt=2e-3,
         steps=steps, law=law, fluid=fluid,
@@ -36,16 +38,15 @@ def _suspension(dim, solid_fraction, law="di_felice", fluid=None):
 
 @pytest.mark.mpi
 def test_the_mixture_keeps_its_volume_in_a_settling_suspension():
-    run = _suspension(2, 0.2)
-    leak = run.mixture_flux / run.solid_flux
-    print(f"mixture flux / grains' flux: {leak:+.4f} (PSPG {run.pspg_flux / run.solid_flux:+.4f})")
-    assert abs(leak) < 0.01
-    without = _suspension(
-        2, 0.2, fluid=FluidConfig(stabilisation=Stabilisation(load_in_residual=False))
-    )
-    leak_without = without.mixture_flux / without.solid_flux
-    print(f"without the load in R_v: {leak_without:+.4f}")
-    assert leak_without > 1.0  # the leak this guards against: more than the grains' own flux
+    leaks = {}
+    for name, switches in {"default": {}, "no load": {"load_in_residual": False}}.items():
+        run = _suspension(2, 0.2, steps=150, **switches)
+        leaks[name] = run.mixture_flux / run.solid_flux
+        # the window's balance closes: what the mixture loses is the PSPG flux
+        assert abs(run.mixture_flux - run.pspg_flux) < 2e-3 * abs(run.solid_flux), name
+    print("mixture flux / grains' flux:", leaks)
+    assert abs(leaks["default"]) < 0.01
+    assert leaks["no load"] > 1.0  # the leak of a residual without the load (measured 1.66)
 
 
 @pytest.mark.parametrize("law", ["di_felice", "stokes"])

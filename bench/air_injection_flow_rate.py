@@ -55,6 +55,10 @@ def main(argv=None) -> None:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--t-end", type=float, default=None, help="s per run (default 1.5)")
     p.add_argument("--out", default=None, help=f"JSON file (default {RESULTS})")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE",
+        help="a scene value for every run, as the demos take it (repeatable)",
+    )  # fmt: skip
     args = p.parse_args(argv)
     demo = load_demo("air_injection")
     comm = MPI.COMM_WORLD
@@ -66,7 +70,7 @@ def main(argv=None) -> None:
     folder = Path(comm.bcast(tmp.name if tmp else None, root=0))
     for k, factor in enumerate(factors):
         q = factor * case.flow_rate
-        sets = [f"case.flow_rate={q}", f"case.t_end={t_end}", "case.snapshots=1"]
+        sets = [f"case.flow_rate={q}", f"case.t_end={t_end}", "case.snapshots=1", *args.set]
         argv = ["--out", str(folder / f"run{k}")] + [x for s in sets for x in ("--set", s)]
         start = time.perf_counter()
         summary = demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv)
@@ -89,6 +93,7 @@ def main(argv=None) -> None:
             "benchmark": "air_injection_flow_rate",
             "scene": "demos/air_injection.py default preset, t_end set",
             "t_end": t_end,
+            "sets": args.set,
             "u_mf_note": "di_felice, the deposited bed's area porosity, the case's drag voidage, "
             "mean grain (coupling.closed_forms.minimum_fluidisation_velocity)",
             "ranks": MPI.COMM_WORLD.size,

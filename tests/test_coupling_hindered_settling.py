@@ -4,7 +4,10 @@ With this model's force split (drag on the interstitial slip, the grains' pressu
 force from the suspension's own pressure, zero net volume flux in a closed box) a uniform
 suspension settles at ``closed_forms.hindered_settling_velocity``: phi^2 v_t with ``stokes``,
 about phi^(chi + 1) v_t with ``di_felice``. ``coupling.reference_scenes.suspension`` fills the box
-with a lattice of grains and measures in a window of the bulk.
+with a lattice of grains and measures in a window of the bulk. The closed form has no walls: the
+velocity test gives the box free-slip side walls. No-slip side walls four cells apart slow the
+liquid's return flow along them and the 2D bulk settles faster: di_felice +1.4 % at C = 0.3,
++3.5 % at C = 0.4 (a box twice as wide +2.4 %), against +0.36 % and +1.2 % with free-slip walls.
 
 The stabilised mass equation carries the PSPG flux -(tau_p / rho) R_v besides v, so the mixture's
 volume flux v + (grains' flux) through the window is what PSPG takes away: zero in a closed box
@@ -26,13 +29,13 @@ from fluid.config import Stabilisation
 BOXES = {2: (1e-4, 0.01, 0.02, 2.5e-3, 50), 3: (1.5e-4, 4e-3, 8e-3, 1e-3, 30)}
 
 
-def _suspension(dim, solid_fraction, law="di_felice", steps=None, **stabilisation):
+def _suspension(dim, solid_fraction, law="di_felice", steps=None, walls="no_slip", **stabilisation):
     d, width, height, cell, box_steps = BOXES[dim]
     steps = steps or box_steps
     fluid = FluidConfig(stabilisation=Stabilisation(**stabilisation))
     return suspension(
         dim, WATER, d, solid_fraction, width=width, height=height, cell=cell, dt=2e-3,
-        steps=steps, law=law, fluid=fluid,
+        steps=steps, law=law, walls=walls, fluid=fluid,
     )  # fmt: skip
 
 
@@ -50,9 +53,9 @@ def test_the_mixture_keeps_its_volume_in_a_settling_suspension():
 
 
 @pytest.mark.parametrize("law", ["di_felice", "stokes"])
-@pytest.mark.parametrize("dim, solid_fraction", [(2, 0.05), (2, 0.3), (3, 0.05), (3, 0.3)])
+@pytest.mark.parametrize("dim, solid_fraction", [(2, 0.05), (2, 0.4), (3, 0.05), (3, 0.3)])
 def test_a_uniform_suspension_settles_at_the_model_closed_form(dim, solid_fraction, law):
-    run = _suspension(dim, solid_fraction, law)
+    run = _suspension(dim, solid_fraction, law, walls="free_slip")
     d = BOXES[dim][0]
     porosity = 1 - run.solid_fraction
     expected = hindered_settling_velocity(

@@ -97,8 +97,11 @@ class CouplingConfig:
         drag_law: one of coupling.drag.DRAG_LAWS.
         porosity_floor: smallest porosity handed to the fluid, in [0.01, 1); the solid that
             would push a node below it goes to the neighbouring nodes
-            (``coupling.porosity.PorosityParameters.redistribute``), clipped (logged, counted)
-            only where they cannot take it.
+            (``porosity_redistribution``), clipped (logged, counted) only where they cannot
+            take it.
+        porosity_redistribution: move the solid that would push a node's porosity below the
+            floor to its neighbours, keeping the solid volume
+            (``coupling.porosity.PorosityParameters.redistribute``); False: clip it.
         hele_shaw_gap: gap h (m) of a Hele-Shaw cell: wall friction 12 mu v / h^2 on the fluid;
             None: no walls.
         implicit_drag: the grains' drag is implicit in the fluid (K (u - u_s) in its momentum
@@ -136,6 +139,7 @@ class CouplingConfig:
 
     drag_law: DragLaw = "di_felice"
     porosity_floor: float = 0.05
+    porosity_redistribution: bool = True
     hele_shaw_gap: float | None = None
     implicit_drag: bool = True
     two_way: bool = True
@@ -160,6 +164,11 @@ class CouplingConfig:
             )
         if not (0.01 <= self.porosity_floor < 1.0):
             raise ValueError(f"porosity_floor: must be in [0.01, 1) (got {self.porosity_floor!r})")
+        if not isinstance(self.porosity_redistribution, bool):
+            raise ValueError(
+                f"porosity_redistribution: must be true or false "
+                f"(got {self.porosity_redistribution!r})"
+            )
         if self.hele_shaw_gap is not None and not self.hele_shaw_gap > 0:
             raise ValueError(f"hele_shaw_gap: must be > 0 m or None (got {self.hele_shaw_gap!r})")
         if not (0.0 < self.porosity_relaxation <= 1.0):
@@ -426,7 +435,10 @@ class CoupledSimulation:
             voidage_2d=cfg.drag_voidage_2d,
         )
         Q, V = fluid.phi.function_space, fluid.v.function_space
-        self.porosity = PorosityField(Q, self.locator, PorosityParameters(cfg.porosity_floor))
+        parameters = PorosityParameters(
+            cfg.porosity_floor, redistribute=cfg.porosity_redistribution
+        )
+        self.porosity = PorosityField(Q, self.locator, parameters)
         self._ones = dolfinx.fem.Function(Q)
         self._ones.x.array[:] = 1.0
         self._K_grains = dolfinx.fem.Function(Q)

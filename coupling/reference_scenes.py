@@ -8,7 +8,7 @@
   settling velocity against ``closed_forms.hindered_settling_velocity``, and the mixture's
   volume flux through a strip of the bulk (zero in a closed box).
 
-Both take the numerical knobs a user trades for speed (fluid time step, grain sub-steps,
+All three take the numerical knobs a user trades for speed (fluid time step, grain sub-steps,
 Gauss-Seidel tolerance, cell size) and return the wall time of the stepping (not of the set-up).
 """
 
@@ -194,8 +194,8 @@ class Suspension:
         fluid_flux: the Galerkin flux of the fluid's superficial velocity v, m/s.
         solid_flux: the grains' volume flux as the deposited porosity carries it, m/s.
         mixture_flux: fluid_flux + solid_flux, m/s (zero in a closed box).
-        pspg_flux: the PSPG term's flux (tau_p / rho) (R_v - Pi) through the window, m/s: the
-            part of the discrete mass flux that is not v (None with PSPG off).
+        pspg_flux: the PSPG term's flux (tau_p / rho) R_v through the window, m/s: the part of
+            the discrete mass flux that is not v (None with PSPG off).
         porosity: the window average of phi.
     """
 
@@ -266,13 +266,23 @@ def suspension(
     rows = []
     located, velocity = sim.location, sim.state.v[:, 1].copy()
     start = time.perf_counter()
+    levels = [sim.fluid.U_n, sim.fluid.U_nm1, sim.fluid.phi_n, sim.fluid.phi_nm1]
     for k in range(steps):
+        before = [f.x.array.copy() for f in levels]
         sim.step()
         if k >= steps // 2:
             y, v = sim.state.x[:, 1], sim.state.v[:, 1]
             inside = (y > y0) & (y < y1)
-            # the grains' flux of the step's porosity: positions x^n, velocities of step n
-            rows.append(measure(located, volumes, velocity) + (float(v[inside].mean()),))
+            # the PSPG flux of the step just solved: its R_v needs the levels before the
+            # step's shift (dv/dt); the grains' flux of the step's porosity: positions x^n,
+            # velocities of step n
+            after = [f.x.array.copy() for f in levels]
+            for f, values in zip(levels, before, strict=True):
+                f.x.array[:] = values
+            fluxes = measure(located, volumes, velocity)
+            for f, values in zip(levels, after, strict=True):
+                f.x.array[:] = values
+            rows.append(fluxes + (float(v[inside].mean()),))
         located, velocity = sim.location, sim.state.v[:, 1].copy()
     wall = comm.allreduce(time.perf_counter() - start, MPI.MAX)
     fluid_flux, pspg, phi, solid_flux, grain_velocity = np.mean(rows, axis=0)

@@ -12,10 +12,10 @@ liquid's return flow along them and the 2D bulk settles faster: di_felice +1.4 %
 The stabilised mass equation carries the PSPG flux -(tau_p / rho) R_v besides v, so the mixture's
 volume flux v + (grains' flux) through the window is what PSPG takes away: zero in a closed box
 only where R_v vanishes. Measured in the 2D box below (C = 0.2, dt = 2e-3 s, means over steps
-75-150), over the grains' flux: without the grains' load in R_v +1.66 (the suspension settles
-48 % fast); with it +0.17 %. Step by step it goes from +1.1 % to -1.1 % over that window: what
-R_v keeps is rho dv/dt of the suspension's slow evolution and, in the first 50 steps, of a
-decaying period-2 oscillation of the grains' load (measured over steps 25-50: +1.5 %).
+75-150), over the grains' flux: without the grains' load in R_v +1.62 (the suspension settles
+48 % fast); with it +0.17 %. Step by step it goes from +1.1 % to -1.1 % over that window, and
+over steps 25-50 it is +1.5 %: what R_v keeps is a cell-scale mismatch of the pressure gradient
+and the grains' force, as the suspension evolves (docs/performance.md).
 """
 
 import pytest
@@ -49,7 +49,7 @@ def test_the_mixture_keeps_its_volume_in_a_settling_suspension():
         assert abs(run.mixture_flux - run.pspg_flux) < 2e-3 * abs(run.solid_flux), name
     print("mixture flux / grains' flux:", leaks)
     assert abs(leaks["default"]) < 0.01
-    assert leaks["no load"] > 1.0  # the leak of a residual without the load (measured 1.66)
+    assert leaks["no load"] > 1.0  # the leak of a residual without the load (measured 1.62)
 
 
 @pytest.mark.parametrize("law", ["di_felice", "stokes"])

@@ -330,3 +330,11 @@ def test_redistribution_parameters_are_validated():
         with pytest.raises(ValueError, match="^max_sweeps: must be an integer >= 1"):
             PorosityParameters(max_sweeps=bad)
     assert PorosityParameters().redistribute is True
+
+
+def test_the_coupling_switch_of_the_redistribution_is_checked():
+    from coupling.coupled import CouplingConfig
+
+    assert CouplingConfig().porosity_redistribution is True
+    with pytest.raises(ValueError, match="porosity_redistribution"):
+        CouplingConfig(porosity_redistribution="yes")

@@ -226,7 +226,6 @@ class CoupledSimulation:
             section: a gravity deposit of ``grains.generation`` in the mesh's box.
         walls: obstacles for the grains (``grains.walls.Walls``); None: the mesh boundary's
             facets except outlets (a fluid scene) or no walls (dry grains).
-        porosity_floor_check: refuse up front a scene whose initial porosity is below the floor.
     """
 
     def __init__(self, scene, comm: MPI.Comm = MPI.COMM_WORLD, *, grains=None, walls=None):

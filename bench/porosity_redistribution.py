@@ -30,6 +30,7 @@ import platform
 import time
 
 from bubbling_bed_packing import example_packing
+from locate_sample import best_of
 from results_path import results_path
 
 try:
@@ -48,19 +49,6 @@ COMM = MPI.COMM_WORLD
 CM = 0.01
 WIDTH, HEIGHT, NOZZLE, RADIUS, RHO_P = 8 * CM, 25 * CM, 1.3 * CM, 0.05 * CM, 2500.0
 FLOOR = 0.05
-
-
-def best_of(fn, repeats: int) -> tuple[dict, object]:
-    """Wall time (min, median) and process CPU time (min) in s over ``repeats`` calls (slowest
-    rank), and the last result."""
-    wall, cpu, result = [], [], None
-    for _ in range(repeats):
-        COMM.barrier()
-        t0, c0 = time.perf_counter(), time.process_time()
-        result = fn()
-        wall.append(COMM.allreduce(time.perf_counter() - t0, op=MPI.MAX))
-        cpu.append(COMM.allreduce(time.process_time() - c0, op=MPI.MAX))
-    return {"min": min(wall), "median": float(np.median(wall)), "cpu_min": min(cpu)}, result
 
 
 def hex_lattice(count: int, spacing: float, width: float, x0: float, jitter: float, seed: int):

@@ -158,26 +158,6 @@ def _clip_kernel(solid, nodal_volume, floor, num_owned, phi):
 
 
 @numba.njit(cache=True)
-def _porosity_kernel(solid, nodal_volume, floor, over_line, num_owned, phi):
-    """phi = max(1 - S/V, floor); returns, over the owned nodes, (how many hold more solid than
-    ``over_line``, their summed solid, the smallest 1 - S/V). Where none is over, no phi is
-    below the floor (over_line < (1 - floor) V)."""
-    over = 0
-    total = 0.0
-    lowest = np.inf
-    for n in range(solid.shape[0]):
-        raw = 1.0 - solid[n] / nodal_volume[n]
-        phi[n] = raw if raw >= floor else floor
-        if n < num_owned:
-            if solid[n] > over_line[n]:
-                over += 1
-            total += solid[n]
-            if raw < lowest:
-                lowest = raw
-    return over, total, lowest
-
-
-@numba.njit(cache=True)
 def _over_kernel(solid, over_line, num_owned):
     """How many owned nodes hold more solid than ``over_line``."""
     over = 0
@@ -447,14 +427,16 @@ class PorosityField:
         params, comm = self.parameters, self.locator.comm
         floor, raw, placed = params.floor, self.solid.x.array, self.placed.x.array
         placed[:] = raw
-        if not params.redistribute:
-            count, removed, lowest = _clip_kernel(
-                placed, self.nodal_volume, floor, self.num_owned, phi.x.array
-            )
-            sums = np.array([float(count), removed, raw[: self.num_owned].sum()])
-            if comm.size > 1:  # (on one rank both are the identity)
-                lowest = comm.allreduce(lowest, op=MPI.MIN)
-                comm.Allreduce(MPI.IN_PLACE, sums, op=MPI.SUM)
+        count, removed, lowest = _clip_kernel(
+            placed, self.nodal_volume, floor, self.num_owned, phi.x.array
+        )
+        # nodes over their capacity (a clipped node is one: its solid is above (1 - floor) V_n)
+        over = _over_kernel(placed, self._lines[0], self.num_owned) if params.redistribute else 0
+        sums = np.array([float(count), removed, raw[: self.num_owned].sum(), float(over)])
+        if comm.size > 1:  # (on one rank both are the identity)
+            lowest = comm.allreduce(lowest, op=MPI.MIN)
+            comm.Allreduce(MPI.IN_PLACE, sums, op=MPI.SUM)
+        if sums[3] == 0:  # clipping only, or no node over its capacity: phi is final
             report = PorosityReport(
                 solid_volume=float(sums[2]),
                 clipped_nodes=int(round(sums[0])),
@@ -462,17 +444,7 @@ class PorosityField:
                 min_porosity=float(lowest),
             )
             return self._account(report)
-        over, total, lowest = _porosity_kernel(
-            raw, self.nodal_volume, floor, self._lines[0], self.num_owned, phi.x.array
-        )
-        sums = np.array([float(over), total])
-        if comm.size > 1:
-            lowest = comm.allreduce(lowest, op=MPI.MIN)
-            comm.Allreduce(MPI.IN_PLACE, sums, op=MPI.SUM)
-        if sums[0] == 0:  # no node over its capacity: phi (> floor) is final
-            report = PorosityReport(float(sums[1]), 0, 0.0, float(lowest))
-            return self._account(report)
-        full = sums[1] > self._capacity  # (no room for all the grains: clip at once)
+        full = sums[2] > self._capacity  # (no room for all the grains: clip at once)
         sweeps = 0 if full else self._redistribute()
         count, removed, _ = _clip_kernel(
             placed, self.nodal_volume, floor, self.num_owned, phi.x.array
@@ -482,7 +454,7 @@ class PorosityField:
         if comm.size > 1:
             comm.Allreduce(MPI.IN_PLACE, moved, op=MPI.SUM)
         report = PorosityReport(
-            solid_volume=float(sums[1]),
+            solid_volume=float(sums[2]),
             clipped_nodes=int(round(moved[0])),
             clipped_volume=float(moved[1]),
             min_porosity=float(lowest),

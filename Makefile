@@ -1,7 +1,8 @@
 # sparge: the two commands of the README are `make demo` and `make test`.
 VENV ?= .venv
 PY := $(VENV)/bin/python
-MPIEXEC := $(shell [ -x $(VENV)/bin/mpiexec ] && echo $(VENV)/bin/mpiexec || echo mpiexec)
+# looked up when a recipe runs (after the venv target may have created the venv's mpiexec)
+MPIEXEC = $(shell [ -x $(VENV)/bin/mpiexec ] && echo $(VENV)/bin/mpiexec || echo mpiexec)
 NP ?= 2
 DEMO ?= demos/air_injection.py
 DEMO_ARGS ?=

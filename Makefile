@@ -38,15 +38,23 @@ format: $(VENV)/.sparge-installed
 	$(PY) -m ruff format .
 	$(PY) -m ruff check --fix .
 
-# every benchmark (bench/migflow_*.py are MigFlow's side, run by the others in MigFlow's venv)
-bench: $(VENV)/.sparge-installed
-	for b in bench/*.py; do case $$b in bench/migflow_*) continue;; esac; $(PY) $$b || exit 1; done
+# the benchmarks' entry points, each writing its JSON into bench/results/ (bench/migflow/ is
+# MigFlow's side, which they run in MigFlow's venv; bench/results_path.py, bubbling_bed_packing.py
+# and grain_overlap.py are helpers); bench/coupled_step.py as bench-coupled, and its first 100 steps
+bench: $(VENV)/.sparge-installed bench-coupled
+	for b in fluid_step grains_step locate_sample porosity_redistribution self_disturbance_cost \
+		single_newton_tolerance remesh remesh_fluid remesh_loop fluid_accuracy_cost \
+		air_injection_flow_rate; do $(PY) bench/$$b.py || exit 1; done
+	$(PY) bench/coupled_accuracy_cost.py --migflow --rounds 5
+	$(PY) bench/coupled_step.py --scenes bubbling_bed --steps 100 --migflow-inflow over_phi \
+		--newton single --linear lagged_petsc_lu:4:0.3 --ksp-rtol 1e-3 --rounds 3 \
+		--out bench/results/coupled_step_100_steps.json
 
-# the coupled step against MigFlow 1.4 (3-10 min by machine; bench/results/coupled_step_single_best.json)
+# the coupled step against MigFlow 1.4 (3-10 min by machine; bench/results/coupled_step.json)
 bench-coupled: $(VENV)/.sparge-installed
 	$(PY) bench/coupled_step.py --newton single \
 		--linear depot=lagged_petsc_lu:4,bubbling_bed=lagged_petsc_lu:4:0.3 \
-		--ksp-rtol 1e-3 --rounds 5 --out bench/results/coupled_step_single_best.json
+		--ksp-rtol 1e-3 --rounds 5 --out bench/results/coupled_step.json
 
 fresh-clone-check:
 	bash scripts/fresh_clone_check.sh

@@ -1,22 +1,8 @@
 """The grains of MigFlow's 2d_bubbling_fluidized_bed example, shared by bench/coupled_step.py
-(sparge, its venv) and bench/migflow_bubbling_bed.py (MigFlow, its own Python 3.11 venv), and
-the pressure probes of the two codes' per-step traces: NumPy only, so both can import it."""
+and bench/porosity_redistribution.py (sparge, its venv) and bench/migflow/bubbling_bed.py
+(MigFlow, its own Python 3.11 venv): NumPy only, so both can import it."""
 
 import numpy as np
-
-#: pressure probes (m) of bench/bubbling_bed_stability.py and bench/migflow_bubbling_bed_trace.py:
-#: the bed's axis and its two halves, low and at mid-height of the bed
-PROBES = np.array(
-    [
-        [0.0, 0.005],
-        [-0.025, 0.005],
-        [0.025, 0.005],
-        [-0.025, 0.011],
-        [0.025, 0.011],
-        [0.0, 0.03],
-        [0.0, 0.06],
-    ]
-)
 
 
 def example_packing(width: float, r: float, rho_p: float, origin) -> tuple[np.ndarray, np.ndarray]:

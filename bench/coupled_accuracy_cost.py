@@ -13,7 +13,7 @@ same simulated time), grain sub-steps, Gauss-Seidel tolerance, cell size over gr
 bench/results/coupled_accuracy_cost.json with the non-dominated (Pareto) runs of each scene
 marked, and a PNG of error against wall time.
 
-With ``--migflow``, the settling scene is also run by MigFlow 1.4 (bench/migflow_settling.py in
+With ``--migflow``, the settling scene is also run by MigFlow 1.4 (bench/migflow/settling.py in
 its own venv, found or made by bench/fluid_step.py's ``_migflow_python``; skipped with a message
 when it cannot be) at the sweep's five cell sizes (50 to 2.5 grain diameters; 50 and 25 with
 ``--quick``) at the case's dt and at its other time steps at the case's cell size (25 d), each
@@ -25,11 +25,11 @@ MigFlow.
 
 Both codes' errors are of the slip their drag was evaluated with: u^{n+1} at the grain's
 position of the step's start x^n less v_p^{n+1} (``reference_scenes.settle`` for sparge,
-``drag_slip`` of bench/migflow_settling.py for MigFlow: the disk average of u^{n+1} over its
+``drag_slip`` of bench/migflow/settling.py for MigFlow: the disk average of u^{n+1} over its
 pieces cut at x^n). Before, MigFlow's error took u^{n+1} at the grain's new position x^{n+1}
 (kept as ``error_at_new_position``), which moves it by -0.46e-3 to -0.095 between 25 and 2.5
-grain diameters per cell (bench/settling_decomposition.py measures both slips in both codes,
-over release points, and splits the errors).
+grain diameters per cell (bench/settling_decomposition.py, in git history, docs/performance.md,
+measured both slips in both codes, over release points, and split the errors).
 
     python bench/coupled_accuracy_cost.py [--quick] [--migflow] [--rounds N] [--out FILE]
 """
@@ -119,11 +119,11 @@ def run_sweep(label, run, case, knobs, comm):
 MIGFLOW_CELLS = (2, 1, 0.5, 0.25, 0.1)
 #: and the time steps, as factors of SETTLING["dt"] (at SETTLING["cell"])
 MIGFLOW_DT = (0.25, 0.5, 2, 4)
-MIGFLOW_SCRIPT = Path(__file__).with_name("migflow_settling.py")
+MIGFLOW_SCRIPT = Path(__file__).parent / "migflow" / "settling.py"
 
 
 def migflow_run(python, *, dt, cell):
-    """MigFlow 1.4 on the settling case (bench/migflow_settling.py's JSON), or None."""
+    """MigFlow 1.4 on the settling case (bench/migflow/settling.py's JSON), or None."""
     c = SETTLING
     steps = max(10, round(c["duration"] / dt))
     return run_migflow_settling(python, "--d", repr(c["d"]), "--width", repr(c["width"]),
@@ -132,7 +132,7 @@ def migflow_run(python, *, dt, cell):
 
 
 def run_migflow_settling(python, *args):
-    """bench/migflow_settling.py in MigFlow's venv with ``args`` (one MKL/OpenMP thread): its
+    """bench/migflow/settling.py in MigFlow's venv with ``args`` (one MKL/OpenMP thread): its
     JSON line, or None (with a message) when the run fails."""
     env = os.environ | {"MKL_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     command = [str(python), str(MIGFLOW_SCRIPT), *args]

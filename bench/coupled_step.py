@@ -8,14 +8,14 @@ Two scenes shaped like MigFlow 1.4's examples, whose reference timings on this k
 
 - ``depot``: examples/depot.py: 2,400 disks (r = 2.5 mm, 1500 kg/m^3) on a square lattice in the
   top 15 cm of a 0.4 x 0.6 m box of water, mesh size 2 cm (about 750 nodes), dt = 1 ms,
-  2 grain sub-steps; MigFlow: bench/migflow_depot.py;
+  2 grain sub-steps; MigFlow: bench/migflow/depot.py;
 - ``bubbling_bed``: 2d_bubbling_fluidized_bed.py: 3,819 glass grains of 1 mm in nitrogen,
   8 x 25 cm, mesh size 1.5 mm (about 10.6k nodes), a Hele-Shaw gap of 1.5 cm, 1.71 m/s through
   the bottom (superficial; MigFlow's example imposes it on its interstitial unknown at bottom
-  nodes of porosity 0.5, half this gas flux: bench/bubbling_bed_drag_compare.py) except a
-  1.3 cm nozzle (a wall here), dt = 1 ms, the momentum difference of the
-  implicit drag dropped (``exact_exchange`` off, as the dense-bed demos do; see the scene);
-  MigFlow: bench/migflow_bubbling_bed.py on sparge's own mesh (written to a .msh file) and, for
+  nodes of porosity 0.5, half this gas flux: bench/bubbling_bed_drag_compare.py, in git history,
+  docs/performance.md) except a 1.3 cm nozzle (a wall here), dt = 1 ms, the momentum difference
+  of the implicit drag dropped (``exact_exchange`` off, as the dense-bed demos do; see the scene);
+  MigFlow: bench/migflow/bubbling_bed.py on sparge's own mesh (written to a .msh file) and, for
   reference, on the example's own gmsh mesh (about 12k nodes), without the example's heat
   transfer.
 
@@ -32,7 +32,7 @@ Contacts: both scenes stop their Gauss-Seidel at a distance per grain sub-step
 The two codes' stopping rules differ (MigFlow's grains overlap by many times its tolerance), so
 each run records the outcome, ``max_overlap_m``: the largest grain-grain interpenetration at
 the end of each of 10 untimed steps after the timed ones, measured alike in both codes
-(migflow_timing.max_pair_overlap). sparge's is the smaller in both scenes.
+(bench/grain_overlap.py's max_pair_overlap). sparge's is the smaller in both scenes.
 
 NAME: mumps, lagged_lu, fieldsplit or lagged_petsc_lu (``lagged_lu`` with PETSc's own block LU
 with nested dissection as the lagged factorisation, serial only; fluid/README.md "Cost"); a
@@ -62,7 +62,7 @@ from pathlib import Path
 
 import numpy as np
 from bubbling_bed_packing import example_packing
-from migflow_timing import max_overlap_after
+from grain_overlap import max_overlap_after
 from mpi4py import MPI
 from results_path import results_path
 
@@ -284,7 +284,7 @@ def migflow_python(path: str | None):
 def migflow_run(python: str, script: str, steps: int, *args: str) -> dict:
     env = dict(os.environ, MKL_NUM_THREADS="1", OMP_NUM_THREADS="1")
     out = subprocess.run(
-        [python, str(HERE / script), str(steps), *args],
+        [python, str(HERE / "migflow" / script), str(steps), *args],
         capture_output=True,
         text=True,
         env=env,
@@ -316,15 +316,15 @@ def migflow_rounds(
     name: str, python: str, steps: int, mesh_file: Path | None, inflow: str = "example"
 ) -> dict:
     """MigFlow's runs of one round: {label: result}; ``inflow`` of the bubbling bed
-    (bench/migflow_bubbling_bed.py ``--inflow``)."""
+    (bench/migflow/bubbling_bed.py ``--inflow``)."""
     if name == "depot":
-        return {"migflow_live": migflow_run(python, "migflow_depot.py", steps)}
+        return {"migflow_live": migflow_run(python, "depot.py", steps)}
     bed = ("--inflow", inflow)
-    same_mesh = migflow_run(python, "migflow_bubbling_bed.py", steps, "--msh", str(mesh_file), *bed)
+    same_mesh = migflow_run(python, "bubbling_bed.py", steps, "--msh", str(mesh_file), *bed)
     same_mesh["mesh"] = "sparge's (meshes.build, written to a .msh file)"
     return {
         "migflow_live": same_mesh,
-        "migflow_live_example_mesh": migflow_run(python, "migflow_bubbling_bed.py", steps, *bed),
+        "migflow_live_example_mesh": migflow_run(python, "bubbling_bed.py", steps, *bed),
     }
 
 
@@ -381,7 +381,7 @@ def main(argv=None):
         choices=("example", "over_phi"),
         default="example",
         help="MigFlow's bubbling-bed inflow: its example's (half sparge's gas flux) or 1.71 / phi "
-        "(sparge's superficial flux; bench/migflow_bubbling_bed.py --inflow)",
+        "(sparge's superficial flux; bench/migflow/bubbling_bed.py --inflow)",
     )
     p.add_argument(
         "--linear",

@@ -131,7 +131,7 @@ def _migflow_python():
 
 
 def _cavity_solver(args, linear="mumps", newton="converged", reuse=False, petsc_options=None):
-    """sparge on the lid-driven cavity (the same scene as bench/migflow_cavity.py)."""
+    """sparge on the lid-driven cavity (the same scene as bench/migflow/cavity.py)."""
     try:
         import dolfinx_solver  # noqa: F401
     except ImportError:
@@ -350,7 +350,7 @@ CAVITY_VARIANTS = {
 
 
 def _migflow_step(python, args, env):
-    command = [str(python), str(HERE / "migflow_cavity.py"), str(args.cavity_h)]
+    command = [str(python), str(HERE / "migflow" / "cavity.py"), str(args.cavity_h)]
     command += [str(args.steps), str(args.dt)]
     run = subprocess.run(
         command, capture_output=True, text=True, env=dict(env, MKL_NUM_THREADS="1")

@@ -266,7 +266,7 @@ def run_migflow(py, x, lo, hi, steps, tol=TOL_DISTANCE):
         proc = subprocess.run(
             [
                 str(py),
-                str(HERE / "migflow_contacts.py"),
+                str(HERE / "migflow" / "contacts.py"),
                 str(path),
                 str(DT),
                 str(tol),

@@ -220,3 +220,21 @@ def sample_fluid(
     found = np.ones(n, dtype=bool)
     found[location.outside] = False
     return FluidAtGrains(**res, found=found)
+
+
+class CentreSampling:
+    """The default sampling of ``CoupledSimulation`` (its ``sampling`` argument): the fluid at
+    the grains' centres, u = v / phi interpolated in P1, a, phi, p and the nodal pressure
+    gradient G (``sample_fluid``); phi = 1 in a one-way coupling, a = 1 with one phase.
+
+    A sampling is a callable ``sampling(sim) -> FluidAtGrains`` at ``sim.location``.
+    """
+
+    def __call__(self, sim) -> FluidAtGrains:
+        fluid, fields = sim.fluid, sim.drag_fields
+        a = fluid.a if fluid.a is not None else fields.ones
+        phi = fluid.phi if sim.config.two_way else fields.ones
+        G = fields.pressure.update()  # grad p: G sampled in sample_fluid's pass
+        return sample_fluid(
+            sim.locator, sim.location, v=fluid.v, p=fluid.p, a=a, phi=phi, gradient=G
+        )

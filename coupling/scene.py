@@ -23,7 +23,7 @@ SECTION_TYPES = {
     "mesh": "meshes.spec:MeshSpec",
     "fluid": "fluid.config:FluidConfig",
     "grains": "grains.config:GrainsConfig",
-    "coupling": "coupling.coupled:CouplingConfig",
+    "coupling": "coupling.config:CouplingConfig",
     "adapt": "meshes.adapt:AdaptSpec",
 }
 

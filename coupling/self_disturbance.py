@@ -228,6 +228,22 @@ class SelfDisturbance:
         self._grain_sum = None
         self.reset(n)
 
+    @classmethod
+    def on_mesh(cls, mesh, comm, kappa: float | None, n: int, previous=None) -> "SelfDisturbance":
+        """The estimate on ``mesh`` (distributed over ``comm``), its box measured from the
+        mesh's vertices; one rebuilt by a remesh keeps what ``previous`` recorded."""
+        from mpi4py import MPI
+
+        dim = mesh.geometry.dim
+        x = mesh.geometry.x[:, :dim]
+        lo, hi = np.empty(dim), np.empty(dim)
+        comm.Allreduce(x.min(axis=0, initial=np.inf), lo, op=MPI.MIN)
+        comm.Allreduce(x.max(axis=0, initial=-np.inf), hi, op=MPI.MAX)
+        new = cls(mesh, float(np.min(hi - lo)), kappa, n)
+        if previous is not None and previous.drag.shape[0] == n:
+            new.record(**previous.arrays())
+        return new
+
     #: what a step records for the next one (and a checkpoint stores)
     RECORDED = ("drag", "slip", "coefficient", "fluid_coefficient", "concentration")
 

@@ -216,58 +216,38 @@ class SolverConfig:
             refactorised when FGMRES needs more than ``lagged_lu_max_its`` iterations per Newton
             iteration, or when a step fails) or ``"fieldsplit"`` (GMRES with a Schur
             fieldsplit: [v, a] by ILU, p by GAMG with a selfp Schur approximation).
-        rtol, atol: SNES relative and absolute residual tolerances.
-        max_it: Newton iterations at most.
-        ksp_rtol: relative tolerance of the iterative linear solvers. With ``newton =
-            "single"`` the step's error is its linearisation's, and 1e-3 is plenty: the
-            bubbling bed of bench/coupled_step.py after 30 steps (``lagged_lu``) moves by
-            2.6e-5 in U (grains 1.6e-3 r) from the exact linear solve, against 4.6e-3 (0.21 r)
-            between one Newton iteration and converged Newton, with 90 FGMRES iterations
-            against 197 at 1e-8; 1e-2 moves it by 6.4e-4 (2.2e-2 r), no longer small beside
-            the linearisation's (bench/single_newton_tolerance.py).
+        rtol, atol: SNES relative and absolute residual tolerances, > 0.
+        max_it: Newton iterations at most, >= 1.
+        ksp_rtol: relative tolerance of the iterative linear solvers, in (0, 1). With ``newton =
+            "single"`` the step's error is its linearisation's, which 1e-3 leaves dominant.
         lagged_lu_max_its: with ``"lagged_lu"``, the mean FGMRES iterations per Newton
-            iteration above which the LU is refactorised at the next step. Where the Jacobian
-            drifts fast, a low value pays: in the bubbling bed's plug (bench/coupled_step.py,
-            steps 76-100, ``ksp_rtol`` 1e-3, one Newton iteration) a one-step-old LU needs 6
-            iterations and a two-step-old one 29-115, so 4 (refactorised every other step)
-            took 197 ms of fluid a step against 416 with 8; over steps 3-32 it costs one more
-            factorisation (at step 30).
+            iteration (>= 1) above which the LU is refactorised at the next step; a low value
+            pays where the Jacobian drifts fast (a dense bed that grains cross).
         lagged_lu_ilu: with ``"lagged_lu"``, each solve with the lagged LU is followed by one
             correction with an ILU(0) of the current Jacobian (rebuilt with it; per rank in
-            parallel). The Jacobian drifts from the factorised one mostly in the rows of the
-            nodes that grains crossed, a local change that the ILU removes and the LU alone
-            leaves to FGMRES: on the bubbling bed of bench/coupled_step.py (``ksp_rtol`` 1e-3,
-            30 steps) 81-91 FGMRES iterations and 1-2 factorisations against 137 and 4, the
-            fluid's time down by a fifth (fluid/README.md).
-        lagged_lu_local: with ``"lagged_lu"``, None (the default) or a relative change in
-            (0, 1]: where the lagged LU no longer holds, a local correction keeps it. After a
-            step of more than ``lagged_lu_max_its`` iterations (which would otherwise request
+            parallel), which removes the local drift of the rows of the nodes grains crossed.
+        lagged_lu_local: with ``"lagged_lu"``, None (off) or a relative change in (0, 1]: after
+            a step of more than ``lagged_lu_max_its`` iterations (which would otherwise request
             a factorisation), each solve with the LU is followed, in place of the ILU(0), by an
             exact solve of the current Jacobian on the nodes whose rows changed by more than
-            this since the factorisation (relative 2-norm, the largest of a node's rows),
-            grown by one layer of neighbours (on each rank, its own nodes), at a tenth of
+            this since the factorisation (relative 2-norm, the largest of a node's rows), grown
+            by one layer of neighbours (on each rank, its own nodes), at a tenth of
             ``ksp_rtol``; until a step needs more than 3 times ``lagged_lu_max_its`` or the
             nodes pass ``lagged_lu_local_share``. With ``lagged_lu_ilu`` off it is on from the
-            start. The bubbling bed of bench/coupled_step.py, steps 3-102, 0.3 (sparge alone):
-            9 factorisations instead of 35, 13-15 % off the fluid and 8-10 % off the step;
-            steps 3-32 cost a quarter more fluid (fluid/README.md). Its updates at a tenth of
-            ``ksp_rtol`` 1e-3 were at most 0.18 % off an exact solve with an LU up to four
-            steps old in the plug (0.4 % for the ILU one step old, at 1e-3; at 1e-3 the local
-            solve's were up to 8 %).
+            start (``fluid.local_correction``).
         lagged_lu_local_share: with ``lagged_lu_local``, the share of the nodes, in (0, 1),
-            above which the LU is refactorised instead of solving on the marked nodes (their
-            factorisation then costs about as much as the whole one's).
+            above which the LU is refactorised instead of solving on the marked nodes.
         reuse_factorisation: keep the Jacobian of the first Newton iteration of a step
             (``snes_lag_jacobian -2`` style) for the later iterations.
         newton: ``"converged"`` (Newton to ``rtol``/``atol``, the default) or ``"single"``:
             one Newton iteration per step from the previous state (a linearised step, as
             MigFlow takes), ``snes_type ksponly``; a step then costs one residual, one Jacobian
-            and one linear solve, and the nonlinear residual is left unconverged. Its error
-            against converged steps (fluid/README.md), lid-driven cavity after 100 steps: max
-            |v| difference 7.7e-6 of the lid speed with dt = 1e-3 s, 6.3e-5 with 1e-2 s. A step
-            still fails (and is retried) when its linear solve fails or gives NaN.
+            and one linear solve, and the nonlinear residual is left unconverged. A step still
+            fails (and is retried) when its linear solve fails or gives NaN.
         petsc_options: extra PETSc options (without the ``fluid_`` prefix), applied after the
             defaults; options on the mpirun line win over both.
+
+    What these choices cost and change, measured: fluid/README.md and docs/performance.md.
     """
 
     linear: Literal["mumps", "lagged_lu", "fieldsplit"] = "mumps"

@@ -5,7 +5,8 @@ Where grains move fast (the bubbling bed's plug) the Jacobian drifts by a lot bu
 the nodes that the porosity and the drag changed at. A lagged LU there needs 24 FGMRES
 iterations when two steps old and 158-229 when three or four, with or without the ILU(0)
 correction; solving exactly on the nodes whose rows changed by more than 30 %, and one layer of
-their neighbours (8.5-23 % of the nodes), keeps it at 5-6 (bench/lagged_lu_staleness.py).
+their neighbours (8.5-23 % of the nodes), keeps it at 5-6 (bench/lagged_lu_staleness.py at
+commit b91c80b).
 """
 
 import numba

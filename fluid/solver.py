@@ -144,8 +144,8 @@ class LaggedFactorisation:
     mode FGMRES stops at ``LOCAL_RTOL_SCALE`` times ``ksp_rtol`` (``rtol_scale``): at 1e-3 the
     local mode's updates were up to 8 % off an exact solve (an LU four steps old, the bubbling
     bed's plug), at 1e-4 at most 0.18 %, against 0.4 % for the ILU-corrected LU one step old
-    at 1e-3 (bench/lagged_lu_staleness.py). ``local_factorisations`` counts the local solves'
-    factorisations.
+    at 1e-3 (bench/lagged_lu_staleness.py at commit b91c80b, docs/performance.md).
+    ``local_factorisations`` counts the local solves' factorisations.
     Options prefixes: ``fluid_lu_`` (the LU), ``fluid_ilu_`` (the ILU correction),
     ``fluid_local_`` (the local solve).
     """

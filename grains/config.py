@@ -60,31 +60,25 @@ class ContactConfig:
 class GaussSeidelConfig:
     """Stopping rule of the nonlinear Gauss–Seidel iteration.
 
-    ``tolerance`` (m/s): the sweep stops when no contact changed its relative velocity by more
-    than this. ``max_iterations``: the cap on full sweeps; hitting it is counted and logged.
-    ``relaxation``: the over-relaxation omega of the sweeps over the loaded contacts between
-    two full sweeps (disks only; grains/gauss_seidel.py): it changes how fast the iteration
-    gets there, not the stopping rule (full sweeps are plain) nor the fixed point; 1 (the
-    default) is plain Gauss-Seidel, bit for bit. 1.4: the bubbling bed's late plug
-    (bench/bubbling_bed_late.py) needed 0.58x the sweeps of omega = 1 over the 21 replayed
-    sub-steps of step 80, 0.83x over the 25 of step 90, 0.62x at step 30 of the bench window;
-    1.6 hit the cap there (all at the tolerance 1e-4 r / dt; at position_tolerance 1e-3 r
-    both take 50 sweeps a sub-step in steps 76-85). Not the default: the depot of
-    bench/coupled_step.py (steps 3-32, 60 sub-steps replayed) needed 1.15x the sweeps with 1.4
-    (1.02x with 1.2), and where the
-    cap stops most solves (the air-injection demo: 200 sweeps, 659 of 803 grain steps at the
-    cap to 1.6 s with omega = 1, 414 with 1.4), the capped answer, and so the motion, changes
-    (the grains moved 0.068 instead of 0.142 diameters on average, and
-    tests/test_air_injection_physics.py's gas had not left the bed by 1.6 s).
-    ``position_tolerance`` (m, None by default): when set, a grain step of length h stops at
-    ``position_tolerance / h`` instead of ``tolerance``, the relative velocity that moves a
-    contact by ``position_tolerance`` over the step, so that the contacts' positions are settled
-    to that distance per grain sub-step whatever the sub-step (MigFlow's contact tolerance is
-    of this kind: an interpenetration per sub-step, though its grains overlap by several times
-    it). The largest overlap is about p: 0.8-1.1 p in a falling pile for p = 1e-5 r to 1e-3 r
-    (tests/test_grains_gauss_seidel.py); in the plug of bench/coupled_step.py's bubbling bed
-    (steps 76-85, 22 sub-steps a step) 0.9e-3 r at p = 1e-3 r, for a tenth of the contacts'
-    time of the velocity tolerance 1e-4 r / dt (3.5e-6 r).
+    Attributes:
+        tolerance: m/s, > 0: the sweeps stop when no contact changed its relative velocity by
+            more than this.
+        max_iterations: the cap on full sweeps, >= 1; a step that reaches it is counted
+            (``GrainSolver.cap_hits``, ``StepStats.cap_hit``) and its residual reported.
+        relaxation: the over-relaxation omega, in (0, 2), of the sweeps over the loaded contacts
+            between two full sweeps (disks only; ``grains.gauss_seidel``). It changes how fast
+            the iteration converges, not the stopping rule (full sweeps are plain) nor the fixed
+            point; 1 is plain Gauss-Seidel, bit for bit. Where the cap stops most solves, the
+            capped answer, and so the motion, depends on it.
+        position_tolerance: m, > 0 or None: a grain step of length h stops at
+            ``position_tolerance / h`` instead of ``tolerance``, the relative velocity that
+            moves a contact by ``position_tolerance`` over the step, so that contact positions
+            are settled to that distance per step whatever its length (MigFlow's contact
+            tolerance is of this kind). The largest overlap is then about
+            ``position_tolerance`` (``tests/test_grains_gauss_seidel.py``).
+
+    Measured effects of ``relaxation`` and ``position_tolerance``: docs/performance.md,
+    "Contact tolerance".
     """
 
     tolerance: float = 1e-6

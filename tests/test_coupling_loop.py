@@ -89,7 +89,7 @@ def test_momentum_exchange_balances_every_step(implicit_drag, pressure, substeps
     assert exchanged > 0
     assert worst < 1e-12, f"momentum defect {worst:.3e}"
     if undisturbed:  # the grains did take a shifted fluid velocity
-        assert np.abs(sim._self_disturbance.shift).max() > 1e-3 * sim.fluid.max_speed()
+        assert np.abs(sim.self_disturbance.shift).max() > 1e-3 * sim.fluid.max_speed()
 
 
 def test_fluid_only_and_grains_only_paths():

@@ -12,6 +12,7 @@ from coupling.cli import make_scene
 from coupling.config_io import SceneError
 from coupling.coupled import CHECKPOINT_NAME, CoupledSimulation
 from coupling.outputs import Run
+from coupling.remeshing import global_cells, remesh_due
 from coupling.scene import TimeConfig
 
 #: remesh every 2 steps along a 1 mm band at 0.7 mm cells (the quick grains' largest diameter
@@ -45,7 +46,7 @@ def stepped():
     sim = CoupledSimulation(scene("case.t_end=0.006"), MPI.COMM_WORLD).initialise()
     around, a_range, finite = [], [], True
     for _ in range(sim.scene.time.steps):
-        if sim._remesh_due():
+        if remesh_due(sim):
             before = _grain_arrays(sim)
             sim.remesh()
             around.append((before, _grain_arrays(sim)))
@@ -125,7 +126,7 @@ def test_checkpoint_after_a_remesh_restores_and_goes_on(mpi_tmp_path):
     initialised = CoupledSimulation(more, comm).initialise().restore(run.out / CHECKPOINT_NAME)
     for sim in (restored, initialised):
         assert (sim.steps_done, sim.remeshes) == (3, 1)
-        assert sim._global_cells() == whole._global_cells()
+        assert global_cells(sim.domain, comm) == global_cells(whole.domain, comm)
     for sim in (whole, restored, initialised):
         sim.step()
         sim.step()

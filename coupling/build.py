@@ -1,0 +1,146 @@
+"""What ``CoupledSimulation`` builds from its scene besides the solvers: generated grains,
+walls from the mesh boundary, the drag parameters, and the checks made before any step."""
+
+import logging
+
+import numpy as np
+from mpi4py import MPI
+
+from coupling.drag import DragParameters
+
+log = logging.getLogger("sparge")
+
+#: the coordinate axis each side of a generated box is normal to
+SIDE_AXES = {"left": 0, "right": 0, "bottom": 1, "top": 1, "back": 2, "front": 2}
+
+
+def generate_grains(scene):
+    """A gravity deposit (``grains.generation.deposit``) of the scene's grains in its mesh box,
+    at rest."""
+    from grains.generation import deposit
+
+    if scene.mesh is None or scene.mesh.file is not None:
+        raise ValueError("grains: give the initial grains (no generated mesh box to fill)")
+    dim = scene.dim
+    lo, hi = np.array(scene.mesh.lower), np.array(scene.mesh.upper)
+    # the generator's vertical is the last axis; sparge's is y
+    order = [a for a in range(dim) if a != 1] + [1]
+    g = float(np.linalg.norm(scene.gravity))
+    packed = deposit(scene.grains, lo[order], hi[order], gravity=g)
+    state = packed.state
+    back = np.argsort(order)
+    state.x = np.ascontiguousarray(state.x[:, back])
+    state.v = np.ascontiguousarray(state.v[:, back])
+    state.v[:] = 0.0
+    state.omega[:] = 0.0
+    return state
+
+
+def is_outlet(scene, name: str) -> bool:
+    """Whether the boundary ``name`` is a fluid outlet (grains leave through it)."""
+    fluid = scene.fluid
+    bc = None if fluid is None else fluid.boundaries.get(name)
+    return bc is not None and bc.kind == "outlet"
+
+
+def box_sides(scene):
+    """(name, axis, upper, a point of its plane, is an outlet) for each side of the scene's
+    generated box."""
+    from meshes import SIDE_NAMES
+
+    spec = scene.mesh
+    lo, hi = np.array(spec.lower), np.array(spec.upper)
+    for name in SIDE_NAMES[scene.dim]:
+        upper = name in ("right", "top", "front")
+        yield name, SIDE_AXES[name], upper, hi if upper else lo, is_outlet(scene, name)
+
+
+def mesh_walls(scene, domain):
+    """Walls on every boundary but the outlets: half-planes for a generated box (its sides
+    are axis planes; an inlet is part of the bottom), the boundary facets for a file."""
+    from grains.walls import Walls
+
+    dim = scene.dim
+    if scene.mesh.file is None:
+        points, normals = [], []
+        for _, axis, upper, plane, outlet in box_sides(scene):
+            if outlet:
+                continue
+            normal = np.zeros(dim)
+            normal[axis] = -1.0 if upper else 1.0
+            points.append(plane)
+            normals.append(normal)
+        if not points:
+            return Walls.empty(dim)
+        return Walls.from_planes(np.array(points), np.array(normals))
+    names = [name for name in domain.boundaries if not is_outlet(scene, name)]
+    facets = domain.boundary_segments(names)
+    return Walls(dim, facets, np.zeros((0, 2, dim)), 0.0, 0, 0)
+
+
+def beyond_open_side(scene, x: np.ndarray) -> np.ndarray:
+    """Whether each point lies beyond a side of a generated box that is not a wall (an
+    outlet); points of a file mesh count as beyond one (no walls to tell)."""
+    if scene.mesh.file is not None:
+        return np.ones(x.shape[0], dtype=bool)
+    beyond = np.zeros(x.shape[0], dtype=bool)
+    for _, axis, upper, plane, outlet in box_sides(scene):
+        if outlet:
+            beyond |= x[:, axis] > plane[axis] if upper else x[:, axis] < plane[axis]
+    return beyond
+
+
+def check_grains_inside(scene, state) -> None:
+    """Refuse grain centres outside a generated mesh box."""
+    if scene.mesh is None or state.n == 0 or scene.mesh.file is not None:
+        return
+    lo, hi = np.array(scene.mesh.lower), np.array(scene.mesh.upper)
+    out = np.any((state.x < lo) | (state.x > hi), axis=1)
+    if np.any(out):
+        raise ValueError(f"grains: {int(out.sum())} grain centre(s) outside the mesh box")
+
+
+def check_scales(mesh, comm, state) -> None:
+    """Unresolved coupling needs cells larger than the grains: refuse grains larger than
+    every cell, warn about grains larger than the smallest ones."""
+    tdim = mesh.topology.dim
+    cells = np.arange(mesh.topology.index_map(tdim).size_local, dtype=np.int32)
+    h = mesh.h(tdim, cells) if cells.size else np.zeros(0)
+    h_min = comm.allreduce(float(h.min(initial=np.inf)), MPI.MIN)
+    h_max = comm.allreduce(float(h.max(initial=0.0)), MPI.MAX)
+    d_max = 2.0 * float(state.r.max(initial=0.0))
+    if d_max > h_max:
+        raise ValueError(
+            f"grains: a grain diameter {d_max:.3g} m exceeds every mesh cell (largest "
+            f"{h_max:.3g} m); the unresolved coupling needs cells larger than the grains"
+        )
+    if d_max > h_min:
+        log.warning(
+            "grain diameter %.3g m exceeds the smallest cells (%.3g m): porosity and drag "
+            "are unreliable there",
+            d_max,
+            h_min,
+        )
+
+
+def drag_parameters(config, phases) -> DragParameters:
+    """The drag law's parameters for a ``CouplingConfig`` and the fluid's one or two phases."""
+    second = phases[1] if len(phases) == 2 else phases[0]
+    return DragParameters(
+        law=config.drag_law,
+        rho1=phases[0].density,
+        rho2=second.density,
+        mu1=phases[0].viscosity,
+        mu2=second.viscosity,
+        clamp_width=config.clamp_width,
+        voidage_2d=config.drag_voidage_2d,
+    )
+
+
+def outside_error(location, x, t: float) -> ValueError:
+    """The error for grains found in no cell where they may not leave."""
+    first = int(location.outside[0])
+    return ValueError(
+        f"grains: {location.outside.size} grain(s) outside the mesh at t = {t} s "
+        f"(first: {first} at {x[first]})"
+    )

@@ -1,0 +1,116 @@
+"""The scene's ``coupling`` section: drag law, porosity and exchange options."""
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from coupling.drag import DRAG_LAWS, VOIDAGES_2D
+
+DragLaw = Literal["di_felice", "schiller_naumann", "stokes", "ergun_wen_yu", "ergun"]
+
+
+@dataclass(frozen=True)
+class CouplingConfig:
+    """The scene's ``coupling`` section.
+
+    Attributes:
+        drag_law: one of coupling.drag.DRAG_LAWS.
+        porosity_floor: smallest porosity handed to the fluid, in [0.01, 1); the solid that
+            would push a node below it goes to the neighbouring nodes
+            (``porosity_redistribution``), clipped (logged, counted) only where they cannot
+            take it.
+        porosity_redistribution: move the solid that would push a node's porosity below the
+            floor to its neighbours, keeping the solid volume
+            (``coupling.porosity.PorosityParameters.redistribute``); False: clip it.
+        hele_shaw_gap: gap h (m) of a Hele-Shaw cell: wall friction 12 mu v / h^2 on the fluid;
+            None: no walls.
+        implicit_drag: the grains' drag is implicit in the fluid (K (u - u_s) in its momentum
+            equation); False: the fluid gets it as an explicit nodal load one step later (only
+            stable while dt K / rho_f < 1).
+        two_way: the fluid feels the grains (porosity, drag, load); False: one-way coupling,
+            the fluid sees phi = 1 and no grain force (verification).
+        clamp_width: width of the smooth clamp of the concentration in the drag's mixture laws.
+        remove_outside: remove grains found in no cell (left through an open boundary); False:
+            an error.
+        exact_exchange: with an implicit drag, carry the difference between the drag the fluid
+            took in its equations (with the grains' velocities of the step's start) and the drag
+            the grains received (with their new velocities) into the next step's nodal load, so
+            that momentum is exchanged exactly; False: drop that first-order difference (counted
+            in ``MomentumLedger.lost``). In dense beds, where c_p is large and contacts change
+            the grains' velocities abruptly, the carried load can feed an instability.
+        porosity_relaxation: the largest omega in phi^{n+1} = phi^n + omega (phi(x^n) - phi^n),
+            in (0, 1].
+        dense_relaxation: cap omega node by node at ``coupling.relaxation.
+            DENSE_RELAXATION_MARGIN`` phi / (1 - phi) (phi the fluid's current porosity there),
+            the limit below which a dense bed lifted by a through-flow does not oscillate with
+            period 2 (docs/model.md, section 5, "One coupled step"); dilute regions keep
+            ``porosity_relaxation``.
+        debt_delivery: the fraction theta of the debt delivered to the fluid each step, (0, 1].
+        grain_response: the fluid's implicit drag coefficient includes the grains' response
+            within the step (``coupling.response.GrainResponse``): stiff grains resist the fluid
+            by their inertia instead of locking it to their velocity; False:
+            ``coupling.response.LockedResponse``.
+        drag_voidage_2d: the porosity a 2D run hands the drag law: "area" (the mesh porosity)
+            or "hoomans" (its 3D-equivalent, for disks that stand for a quasi-2D bed many
+            grains thick; coupling.drag's module text). No effect in 3D.
+        undisturbed_velocity: the grains' drag takes the fluid velocity without each grain's
+            own disturbance (``coupling.self_disturbance``): a grain falls at its drag law's
+            terminal velocity in the box's frame, not relative to the fluid it drags along.
+        self_disturbance_width: the width sigma of that disturbance over the cell size, > 0
+            (None: ``coupling.self_disturbance.SELF_DISTURBANCE_WIDTH``, fitted on the solver).
+    """
+
+    drag_law: DragLaw = "di_felice"
+    porosity_floor: float = 0.05
+    porosity_redistribution: bool = True
+    hele_shaw_gap: float | None = None
+    implicit_drag: bool = True
+    two_way: bool = True
+    clamp_width: float = 0.01
+    remove_outside: bool = True
+    exact_exchange: bool = True
+    porosity_relaxation: float = 1.0
+    dense_relaxation: bool = True
+    debt_delivery: float = 1.0
+    grain_response: bool = True
+    drag_voidage_2d: Literal["area", "hoomans"] = "area"
+    undisturbed_velocity: bool = False
+    self_disturbance_width: float | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.undisturbed_velocity, bool):
+            raise ValueError(
+                f"undisturbed_velocity: must be true or false (got {self.undisturbed_velocity!r})"
+            )
+        width = self.self_disturbance_width
+        if width is not None and not (
+            isinstance(width, int | float) and np.isfinite(width) and width > 0
+        ):
+            raise ValueError(f"self_disturbance_width: must be > 0 or None (got {width!r})")
+        if self.drag_voidage_2d not in VOIDAGES_2D:
+            raise ValueError(
+                f"drag_voidage_2d: must be one of {sorted(VOIDAGES_2D)} "
+                f"(got {self.drag_voidage_2d!r})"
+            )
+        if self.drag_law not in DRAG_LAWS:
+            raise ValueError(
+                f"drag_law: must be one of {sorted(DRAG_LAWS)} (got {self.drag_law!r})"
+            )
+        if not (0.01 <= self.porosity_floor < 1.0):
+            raise ValueError(f"porosity_floor: must be in [0.01, 1) (got {self.porosity_floor!r})")
+        if not isinstance(self.porosity_redistribution, bool):
+            raise ValueError(
+                f"porosity_redistribution: must be true or false "
+                f"(got {self.porosity_redistribution!r})"
+            )
+        if self.hele_shaw_gap is not None and not self.hele_shaw_gap > 0:
+            raise ValueError(f"hele_shaw_gap: must be > 0 m or None (got {self.hele_shaw_gap!r})")
+        if not (0.0 < self.porosity_relaxation <= 1.0):
+            raise ValueError(
+                f"porosity_relaxation: must be in (0, 1] (got {self.porosity_relaxation!r})"
+            )
+        if not (0.0 < self.debt_delivery <= 1.0):
+            raise ValueError(f"debt_delivery: must be in (0, 1] (got {self.debt_delivery!r})")
+        if not (0.0 < self.clamp_width <= 0.5):
+            raise ValueError(f"clamp_width: must be in (0, 0.5] (got {self.clamp_width!r})")

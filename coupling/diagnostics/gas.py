@@ -1,0 +1,227 @@
+"""Gas injected into a bed: the volume balance, the region it invades, where it leaves.
+
+Volumes are 3D volumes of a Hele-Shaw cell (m^3): the 2D integrals times the gap (``gap = 1``
+gives the 2D areas per unit depth). The gas balance is
+
+    V_injected(t) = V_domain(t) - V_domain(0) + V_escaped(t),
+
+where ``V_injected`` and ``V_escaped`` integrate the gas flux (1 - a) v.n through the inlet
+and the other boundaries at each new time level (the fluid's backward Euler step), and
+``V_domain`` is the integral of (1 - a) phi; all from the fluid's own forms, so the balance
+has no sampling error.
+"""
+
+import numpy as np
+
+from coupling.diagnostics.base import Diagnostic
+
+
+def bed_surface(sim, quantile: float = 0.95) -> float:
+    """The bed's surface: the ``quantile`` of the grains' tops (m)."""
+    tops = sim.state.x[:, 1] + sim.state.r
+    return float(np.quantile(tops, quantile))
+
+
+def count_runs(mask: np.ndarray) -> int:
+    """Number of maximal runs of True in a 1D boolean array."""
+    m = np.asarray(mask, dtype=np.int8)
+    return int(np.count_nonzero(np.diff(np.concatenate([[0], m])) == 1))
+
+
+class GasBalance(Diagnostic):
+    """Gas injected, in the domain and escaped (m^3), and the balance's relative defect
+    ``gas_volume_balance_error``. Collective.
+
+    Args:
+        gap: the Hele-Shaw gap, m. inlet: the inlet boundary's name.
+        flow_rate: the imposed flow rate, L/min (for ``gas_injected_imposed``), or None.
+    """
+
+    name = "gas_balance"
+
+    def __init__(self, gap: float, inlet: str = "inlet", flow_rate: float | None = None):
+        self.gap, self.inlet, self.flow_rate = gap, inlet, flow_rate
+        self.injected = self.escaped = 0.0
+        self.gas0 = 0.0
+
+    def gas_in_domain(self, sim) -> float:
+        """Integral of (1 - a) phi, times the gap, m^3."""
+        return (sim.fluid.integral_phi() - sim.fluid.integral_aphi()) * self.gap
+
+    def start(self, sim, run) -> None:
+        self.gas0 = self.gas_in_domain(sim)
+
+    def after_step(self, sim, stats) -> None:
+        rates = sim.fluid.boundary_rates()
+        gas_out = {name: r["volume"] - r["phase"] for name, r in rates.items()}  # m^2/s
+        self.injected += -gas_out.pop(self.inlet) * stats.dt * self.gap
+        self.escaped += sum(gas_out.values()) * stats.dt * self.gap
+
+    def balance_error(self, sim) -> float:
+        """|V_injected - (V_domain - V_domain(0)) - V_escaped| / V_injected."""
+        defect = self.injected - (self.gas_in_domain(sim) - self.gas0) - self.escaped
+        return abs(defect) / max(self.injected, 1e-300)
+
+    def values(self, sim) -> dict[str, float]:
+        return {
+            "gas_injected": self.injected,
+            "gas_in_domain": self.gas_in_domain(sim) - self.gas0,
+            "gas_escaped": self.escaped,
+            "gas_volume_balance_error": self.balance_error(sim),
+        }
+
+    def summary(self, sim) -> dict:
+        out = {"gas_injected": self.injected}
+        if self.flow_rate is not None:
+            out["gas_injected_imposed"] = self.flow_rate * 1e-3 / 60 * sim.t
+        return out | {
+            "gas_in_domain": self.gas_in_domain(sim) - self.gas0,
+            "gas_escaped": self.escaped,
+            "gas_volume_balance_error": self.balance_error(sim),
+        }
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {"volumes": np.array([self.injected, self.escaped, self.gas0])}
+
+    def restore(self, arrays) -> None:
+        self.injected, self.escaped, self.gas0 = (float(v) for v in arrays["volumes"])
+
+
+class InvadedRegion(Diagnostic):
+    """Where the gas fraction 1 - a exceeds 0.5 below the initial bed surface ``H_b``
+    (``bed_surface``): its volume (m^3, with the gap), its height above the bottom and its
+    width (m, from the nodes); in the summary also its share of the bed. Collective."""
+
+    name = "invaded_region"
+
+    def __init__(self, gap: float):
+        self.gap = gap
+        self.bed_top = self.bed_area = None
+        self.fluid = None
+
+    def start(self, sim, run) -> None:
+        self.bed_top = bed_surface(sim)
+        self._attach(sim.fluid)
+        self.bed_area = self._sum(self._bed_area) * self.gap
+
+    def _attach(self, fluid) -> None:
+        """Forms on ``fluid``'s mesh (again after a remesh)."""
+        import dolfinx
+        import ufl
+
+        self.fluid = fluid
+        mesh = fluid.mesh
+        x = ufl.SpatialCoordinate(mesh)
+        dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 2})
+        gas = ufl.conditional(ufl.lt(fluid.a, 0.5), 1.0, 0.0)
+        in_bed = ufl.conditional(ufl.lt(x[1], self.bed_top), 1.0, 0.0)
+        self._invaded = dolfinx.fem.form(gas * in_bed * dx)
+        self._bed_area = dolfinx.fem.form(in_bed * dx)
+        Q = fluid.a.function_space
+        self._n_own = Q.dofmap.index_map.size_local
+        self._coords = Q.tabulate_dof_coordinates()[: self._n_own, :2]
+
+    def _sum(self, form) -> float:
+        import dolfinx
+        from mpi4py import MPI
+
+        return self.fluid.comm.allreduce(dolfinx.fem.assemble_scalar(form), MPI.SUM)
+
+    def after_step(self, sim, stats) -> None:
+        if sim.fluid is not self.fluid:  # remeshed before this step
+            self._attach(sim.fluid)
+
+    def values(self, sim) -> dict[str, float]:
+        from mpi4py import MPI
+
+        comm = self.fluid.comm
+        a = self.fluid.a.x.array[: self._n_own]
+        pts = self._coords[(a < 0.5) & (self._coords[:, 1] < self.bed_top)]
+        lo = sim.scene.mesh.lower
+        top = comm.allreduce(float(pts[:, 1].max()) if pts.size else -np.inf, MPI.MAX)
+        left = comm.allreduce(float(pts[:, 0].min()) if pts.size else np.inf, MPI.MIN)
+        right = comm.allreduce(float(pts[:, 0].max()) if pts.size else -np.inf, MPI.MAX)
+        found = np.isfinite(top)
+        return {
+            "invaded_volume": self._sum(self._invaded) * self.gap,
+            "invaded_height": max(top - lo[1], 0.0) if found else 0.0,
+            "invaded_width": right - left if found else 0.0,
+        }
+
+    def summary(self, sim) -> dict:
+        invaded = self.values(sim)
+        return invaded | {"invaded_bed_fraction": invaded["invaded_volume"] / self.bed_area}
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {"bed": np.array([self.bed_top, self.bed_area])}
+
+    def restore(self, arrays) -> None:
+        self.bed_top, self.bed_area = (float(v) for v in arrays["bed"])
+        self._attach(self.fluid)
+
+
+class EmissionPoints(Diagnostic):
+    """Where the gas leaves the bed: the gas fraction sampled on a line of ``points`` points
+    across the width, 2 cells above the initial bed surface (at most half-way to the top); each
+    run of points above ``gas_fraction`` is one place where gas leaves. ``emission_now`` (a
+    history column) counts the runs of the step; the summary's ``emission_points`` counts the
+    runs of the union over the steps, ``emission_points_final`` those of the last step.
+    Collective.
+    """
+
+    name = "emission_points"
+
+    def __init__(self, gas_fraction: float, points: int = 400):
+        if not 0 < gas_fraction < 1:
+            raise ValueError(f"gas_fraction: must be in (0, 1) (got {gas_fraction!r})")
+        self.gas_fraction, self.points = gas_fraction, points
+        self.crossed = np.zeros(points, dtype=bool)
+        self.fluid = None
+
+    def start(self, sim, run) -> None:
+        bed_top = bed_surface(sim)
+        lo, hi = sim.scene.mesh.lower, sim.scene.mesh.upper
+        n = self.points
+        xs = lo[0] + (np.arange(n) + 0.5) * (hi[0] - lo[0]) / n
+        y_line = min(bed_top + 2 * sim.scene.mesh.cell_size, 0.5 * (bed_top + hi[1]))
+        self.line = np.column_stack([xs, np.full(n, y_line)])
+        self._attach(sim.fluid)
+
+    def _attach(self, fluid) -> None:
+        from coupling.locate import GrainLocator
+
+        self.fluid = fluid
+        self._locator = GrainLocator(fluid.mesh)
+        self._location = self._locator.locate(self.line)
+
+    def gas_on_line(self) -> np.ndarray:
+        from coupling.sample import sample_field
+
+        return 1.0 - sample_field(self._locator, self._location, self.fluid.a)
+
+    def emitting(self) -> np.ndarray:
+        """Where gas leaves the bed now: the line's points above the gas fraction."""
+        return self.gas_on_line() > self.gas_fraction
+
+    def after_step(self, sim, stats) -> None:
+        if sim.fluid is not self.fluid:  # remeshed before this step
+            self._attach(sim.fluid)
+        self.crossed |= self.emitting()
+
+    def values(self, sim) -> dict[str, float]:
+        return {"emission_now": count_runs(self.emitting())}
+
+    def summary(self, sim) -> dict:
+        return {
+            "emission_points": count_runs(self.crossed),
+            "emission_points_final": count_runs(self.emitting()),
+            "emission_gas_fraction": self.gas_fraction,
+        }
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {"crossed": self.crossed.astype(np.int8), "line": self.line}
+
+    def restore(self, arrays) -> None:
+        self.crossed = np.asarray(arrays["crossed"]).astype(bool)
+        self.line = np.array(arrays["line"], dtype=np.float64)
+        self._attach(self.fluid)

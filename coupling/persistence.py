@@ -1,0 +1,140 @@
+"""A coupled simulation's checkpoint: what it stores and how it is read back.
+
+Stored: the fluid's states and inputs (``FluidSolver.checkpoint``); the grain state, the walls
+(they may move), the contact list with its Gauss-Seidel warm-start impulses
+(``GrainSolver.checkpoint``) and the grain solver's counters; the coupling's debts and momentum
+ledger, the drag response's held fractions, the porosity clip counters, the previous step's
+record of the undisturbed-velocity estimate; time, step and removed-grain counters. The relaxed
+porosity's previous level is the fluid's ``phi``. No random generator is drawn from while
+stepping (grains are generated before step 0), so there is no random state to store. The file
+format is ``coupling.checkpoint``'s (atomic .h5).
+"""
+
+import logging
+
+import numpy as np
+
+log = logging.getLogger("sparge")
+
+GRAIN_FIELDS = ("x", "v", "omega", "r", "m", "inertia", "material", "fixed", "angle")
+WALL_FIELDS = ("facets", "planes", "velocity", "material", "tag")
+
+
+def parts(scene) -> list[str]:
+    """The scene's sections that make a simulation: fluid, grains, coupling."""
+    return [name for name in ("fluid", "grains", "coupling") if getattr(scene, name)]
+
+
+def write(sim, path):
+    """Write ``sim``'s checkpoint to ``path``, atomically; returns its Path. Collective."""
+    from coupling.checkpoint import write_checkpoint
+
+    functions, arrays = {}, {}
+    metadata = {
+        "scene": sim.scene.name,
+        "dim": sim.dim,
+        "parts": parts(sim.scene),
+        "t": sim.t,
+        "dt": sim.scene.time.dt,
+        "steps_done": sim.steps_done,
+        "removed_total": sim.removed_total,
+        "grain_substeps_last": sim.grain_substeps_last,
+        "removed_through_walls": sim.removed_through_walls,
+        "remeshes": sim.remeshes,
+        "remeshed_at": sim.remeshed_at,
+    }
+    if sim.fluid is not None:
+        fields, metadata["fluid"] = sim.fluid.checkpoint()
+        functions = {f"fluid.{name}": f for name, f in fields.items()}
+    if sim.state is not None:
+        solver = sim.grain_solver
+        arrays |= {f"grains.{k}": v for k, v in grain_arrays(sim.state).items()}
+        arrays |= {f"walls.{k}": getattr(sim.walls, k) for k in WALL_FIELDS}
+        arrays |= {f"contacts.{k}": v for k, v in solver.checkpoint().items()}
+        metadata["grain_solver"] = {"steps": solver.steps, "cap_hits": solver.cap_hits}
+    if sim.coupled:
+        arrays["coupling.debt"] = sim.exchange.debt
+        arrays["coupling.held"] = sim.response.held
+        arrays["coupling.ledger"] = sim.exchange.ledger.rows()
+        if sim.self_disturbance is not None:
+            for name, value in sim.self_disturbance.arrays().items():
+                arrays[f"coupling.self_disturbance.{name}"] = value
+        metadata["porosity"] = {
+            "clip_events": sim.porosity.clip_events,
+            "clipped_volume_total": sim.porosity.clipped_volume_total,
+        }
+    return write_checkpoint(
+        path, functions=functions, arrays=arrays, metadata=metadata, domain=sim.domain,
+        comm=sim.comm,
+    )  # fmt: skip
+
+
+def restore(sim, path) -> None:
+    """Bring ``sim`` (initialised or not, its mesh already the checkpoint's:
+    ``remeshing.restore_mesh``) to the state stored at ``path``. Collective."""
+    from coupling.checkpoint import read_checkpoint
+
+    fields = sim.fluid.checkpoint()[0] if sim.fluid is not None else {}
+    stored = {f"fluid.{name}": f for name, f in fields.items()}
+    arrays, metadata = read_checkpoint(path, functions=stored, comm=sim.comm)
+    if metadata.get("parts") != parts(sim.scene) or metadata.get("dim") != sim.dim:
+        raise ValueError(
+            f"checkpoint: {str(path)!r} holds a {metadata.get('dim')}D scene with "
+            f"{metadata.get('parts')}, not this {sim.dim}D one with {parts(sim.scene)}"
+        )
+    if sim.scene.grains is not None:
+        from grains.state import GrainState
+
+        state = GrainState(**prefixed(arrays, "grains."))
+        sim.adopt_grains(state, walls_from(prefixed(arrays, "walls."), sim.dim))
+    if not sim.initialised:
+        sim.build(("grains", "locator", "porosity"))
+        sim.initialised = True
+    if sim.fluid is not None:
+        sim.fluid.restore(fields, metadata["fluid"])
+    if sim.state is not None:
+        sim.grain_solver.restore(prefixed(arrays, "contacts."))
+        sim.grain_solver.steps = int(metadata["grain_solver"]["steps"])
+        sim.grain_solver.cap_hits = int(metadata["grain_solver"]["cap_hits"])
+    if sim.coupled:
+        sim.exchange.debt = np.array(arrays["coupling.debt"], dtype=np.float64)
+        sim.response.held = np.array(arrays["coupling.held"], dtype=np.float64)
+        sim.exchange.ledger.set_rows(arrays["coupling.ledger"])
+        sim.porosity.clip_events = int(metadata["porosity"]["clip_events"])
+        sim.porosity.clipped_volume_total = float(metadata["porosity"]["clipped_volume_total"])
+        recorded = prefixed(arrays, "coupling.self_disturbance.")
+        if sim.self_disturbance is not None and recorded:
+            sim.self_disturbance.record(**recorded)
+    sim.t = float(metadata["t"])
+    sim.steps_done = int(metadata["steps_done"])
+    sim.removed_total = int(metadata["removed_total"])
+    sim.grain_substeps_last = int(
+        metadata.get("grain_substeps_last", sim.scene.time.grain_substeps)
+    )
+    sim.removed_through_walls = int(metadata.get("removed_through_walls", 0))
+    sim.remeshes = int(metadata.get("remeshes", 0))
+    sim.remeshed_at = int(metadata.get("remeshed_at", -1))
+    sim.fluid_at_grains = None
+    if metadata.get("dt") != sim.scene.time.dt:
+        log.warning(
+            "restore: the checkpoint's run stepped with dt = %s s, this scene with %s s: "
+            "steps are still counted from %d (run() goes to scene.time.steps)",
+            metadata.get("dt"), sim.scene.time.dt, sim.steps_done,
+        )  # fmt: skip
+    log.info("restored %s at step %d, t = %.6g s", path, sim.steps_done, sim.t)
+
+
+def grain_arrays(state) -> dict[str, np.ndarray]:
+    return {k: getattr(state, k) for k in GRAIN_FIELDS if getattr(state, k) is not None}
+
+
+def walls_from(arrays: dict[str, np.ndarray], dim: int):
+    from grains.walls import Walls
+
+    walls = Walls(dim, *(arrays[k] for k in WALL_FIELDS))
+    walls.planes[:] = arrays["planes"]  # as stored: not normalised a second time
+    return walls
+
+
+def prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
+    return {k.removeprefix(prefix): v for k, v in arrays.items() if k.startswith(prefix)}

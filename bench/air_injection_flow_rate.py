@@ -19,7 +19,6 @@ import argparse
 import json
 import os
 import platform
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,11 +32,9 @@ except ImportError:
 from mpi4py import MPI
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "tests"))
-from demo_scripts import load_demo  # noqa: E402
-
 from coupling.cli import demo_main  # noqa: E402
 from coupling.closed_forms import minimum_fluidisation_velocity  # noqa: E402
+from coupling.scenes import air_injection as demo  # noqa: E402
 
 RESULTS = HERE / "results" / "air_injection_flow_rate.json"
 #: flow rates as multiples of the default preset's
@@ -60,7 +57,6 @@ def main(argv=None) -> None:
         help="a scene value for every run, as the demos take it (repeatable)",
     )  # fmt: skip
     args = p.parse_args(argv)
-    demo = load_demo("air_injection")
     comm = MPI.COMM_WORLD
     factors = (1.0, 10.0) if args.quick else FACTORS
     t_end = args.t_end or (0.1 if args.quick else 1.5)

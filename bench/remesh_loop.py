@@ -24,7 +24,6 @@ import argparse
 import json
 import logging
 import platform
-import sys
 import time
 from pathlib import Path
 
@@ -38,11 +37,9 @@ import numpy as np
 from mpi4py import MPI
 from remesh import band_area as area_where  # bench/remesh.py: {lo < a < hi}, m^2
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from demo_scripts import load_demo  # noqa: E402
-
 from coupling.cli import make_scene  # noqa: E402
 from coupling.coupled import CoupledSimulation  # noqa: E402
+from coupling.scenes import air_injection as demo  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 #: the plume of the quick scene is one or two 2 mm cells wide: the level 0.9 refines along its
@@ -228,7 +225,6 @@ def main():
     logging.basicConfig(level=logging.WARNING)
     t_end = args.t_end or (0.03 if args.quick else 0.2)
     names = args.variants or (QUICK if args.quick else tuple(VARIANTS))
-    demo = load_demo("air_injection")
     run("warm_up", VARIANTS["adapt_0.7mm_every_5"], 0.006, demo)  # JIT: forms, numba, gmsh
     runs = [run(name, VARIANTS[name], t_end, demo) for name in names]
     out = {

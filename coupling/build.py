@@ -14,6 +14,47 @@ log = logging.getLogger("sparge")
 SIDE_AXES = {"left": 0, "right": 0, "bottom": 1, "top": 1, "back": 2, "front": 2}
 
 
+def fluid_solver(scene, domain):
+    """The scene's ``fluid.FluidSolver`` on ``domain`` (gravity the scene's unless its fluid
+    section gives one)."""
+    import dataclasses
+
+    from fluid import FluidSolver
+
+    config = scene.fluid
+    if not config.gravity:
+        config = dataclasses.replace(config, gravity=tuple(scene.gravity))
+    return FluidSolver(domain, config)
+
+
+def grains(scene, domain, state=None, walls=None):
+    """(state, walls, ``grains.solver.GrainSolver``) of the scene's grains: ``state`` or a
+    generated deposit, ``walls`` or the mesh boundary's (none without a mesh)."""
+    from grains.solver import GrainSolver
+    from grains.walls import Walls
+
+    if state is None:
+        state = generate_grains(scene)
+    if walls is None:
+        walls = Walls.empty(scene.dim) if domain is None else mesh_walls(scene, domain)
+    check_grains_inside(scene, state)
+    return state, walls, GrainSolver(state, scene.grains, walls, gravity=scene.gravity)
+
+
+def initial_porosity(sim) -> None:
+    """The fluid's porosity from the grains at the start, at every time level."""
+    cfg, fluid = sim.config, sim.fluid
+    report = sim.porosity.update(sim.location, sim.grain_volume, fluid.phi)
+    if report.min_porosity < cfg.porosity_floor:
+        log.warning(
+            "initial porosity %.3g is below the floor %.3g: %s",
+            report.min_porosity, cfg.porosity_floor,
+            "clipped" if report.clipped_nodes else "solid moved to neighbouring nodes",
+        )  # fmt: skip
+    for phi in (fluid.phi_n, fluid.phi_nm1):
+        phi.x.array[:] = fluid.phi.x.array
+
+
 def generate_grains(scene):
     """A gravity deposit (``grains.generation.deposit``) of the scene's grains in its mesh box,
     at rest."""
@@ -144,3 +185,20 @@ def outside_error(location, x, t: float) -> ValueError:
         f"grains: {location.outside.size} grain(s) outside the mesh at t = {t} s "
         f"(first: {first} at {x[first]})"
     )
+
+
+def check_explicit_drag(sim) -> None:
+    """Refuse up front an explicit drag that cannot be stable: dt K_n / rho_f >= 1."""
+    if sim.config.implicit_drag or not sim.config.two_way or sim.state.n == 0:
+        return
+    forces = sim.forces(sim.sample_fluid(), sim.state.v)
+    sim.set_implicit_drag(forces.coefficient)
+    k_max = sim.drag_fields.K_grains.x.array.max(initial=0.0)
+    k_max = sim.comm.allreduce(float(k_max), MPI.MAX)
+    rho_min = min(sim.drag_parameters.rho1, sim.drag_parameters.rho2)
+    ratio = sim.scene.time.dt * k_max / rho_min
+    if ratio >= 1.0:
+        raise ValueError(
+            f"coupling.implicit_drag: an explicit drag needs dt K / rho_f < 1 "
+            f"(got {ratio:.3g} with dt = {sim.scene.time.dt} s); set implicit_drag = true"
+        )

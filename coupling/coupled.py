@@ -28,9 +28,7 @@ One coupled step t^n -> t^{n+1} (docs/model.md, section 5), x^n the grain centre
    removed (``coupling.removal``).
 """
 
-import dataclasses
 import logging
-from dataclasses import dataclass
 
 import numpy as np
 from mpi4py import MPI
@@ -41,7 +39,9 @@ from coupling.drag import drag_coefficients, grain_forces
 from coupling.ledger import MomentumExchange, accumulate_drag, pressure_forces
 from coupling.relaxation import RelaxedPorosity
 from coupling.response import GrainResponse, LockedResponse
+from coupling.runner import CHECKPOINT_NAME
 from coupling.sample import CentreSampling
+from coupling.step_stats import ContactTally, CoupledStepStats
 from coupling.substeps import SpeedSubsteps, free_velocity
 from coupling.timing import Timers
 
@@ -52,29 +52,6 @@ log = logging.getLogger("sparge")
 
 #: the parts ``CoupledSimulation.initialise`` builds, in order
 BUILD_STEPS = ("mesh", "fluid", "grains", "locator", "porosity")
-#: the name of the checkpoint in a run folder (``output.checkpoint_every``)
-CHECKPOINT_NAME = "checkpoint.h5"
-
-
-@dataclass(frozen=True)
-class CoupledStepStats:
-    """What one ``CoupledSimulation.step`` did (global values, the same on every rank).
-
-    Attributes:
-        t: time reached, s. fluid: the fluid's StepStats (None without a fluid). grains: the
-        last grain sub-step's StepStats (None without grains). removed: grains removed this step.
-        fluid_force: force the fluid received from the grains this step, N (2D N/m).
-        grain_force: sum_p F̄_p, the force the grains received (sub-step average), N.
-        debt: sum_p d_p after the step, N.
-    """
-
-    t: float
-    fluid: object
-    grains: object
-    removed: int
-    fluid_force: np.ndarray
-    grain_force: np.ndarray
-    debt: np.ndarray
 
 
 class CoupledSimulation:
@@ -131,6 +108,8 @@ class CoupledSimulation:
         self.remeshed_at = -1  # steps_done of the last remesh
         #: one record per remesh (``remesh``): cells, seconds, conservation
         self.remesh_log: list[dict] = []
+        #: the ``extra`` arrays of the checkpoint this simulation was restored from
+        self.restored_extra: dict = {}
 
     # ------------------------------------------------------------------ building
     def initialise(self) -> "CoupledSimulation":
@@ -145,7 +124,13 @@ class CoupledSimulation:
 
     def build(self, names) -> None:
         """Build the named parts (of ``BUILD_STEPS``), each timed as ``initialise/<name>``."""
+        scene = self.scene
+        present = {"mesh": scene.mesh, "fluid": scene.fluid, "grains": scene.grains}
         for name in names:
+            if name in present and present[name] is None:
+                continue
+            if name in ("locator", "porosity") and not self.coupled:
+                continue
             with self.timer(f"initialise/{name}"):
                 getattr(self, f"_build_{name}")()
 
@@ -160,32 +145,12 @@ class CoupledSimulation:
             self.domain = build_mesh(self.scene.mesh, self.comm)
 
     def _build_fluid(self):
-        if self.scene.fluid is None:
-            return
-        from fluid import FluidSolver
-
-        config = self.scene.fluid
-        if not config.gravity:
-            config = dataclasses.replace(config, gravity=tuple(self.scene.gravity))
-        self.fluid = FluidSolver(self.domain, config)
+        self.fluid = build.fluid_solver(self.scene, self.domain)
 
     def _build_grains(self):
-        if self.scene.grains is None:
-            return
-        from grains.solver import GrainSolver
-        from grains.walls import Walls
-
-        state = self._initial_grains
-        if state is None:
-            state = build.generate_grains(self.scene)
-        walls = self._initial_walls
-        if walls is None:
-            walls = Walls.empty(self.dim)
-            if self.domain is not None:
-                walls = build.mesh_walls(self.scene, self.domain)
-        self.state, self.walls = state, walls
-        self.grain_solver = GrainSolver(state, self.scene.grains, walls, gravity=self.scene.gravity)
-        build.check_grains_inside(self.scene, state)
+        self.state, self.walls, self.grain_solver = build.grains(
+            self.scene, self.domain, self._initial_grains, self._initial_walls
+        )
 
     def _build_locator(self):
         if self.coupled:
@@ -199,24 +164,15 @@ class CoupledSimulation:
             return
         from coupling.porosity import grain_volume
 
-        cfg, fluid = self.config, self.fluid
+        cfg = self.config
         self._build_exchange()
         self.grain_volume = grain_volume(self.state.r, self.dim)
         self.exchange = MomentumExchange(self.state.n, self.dim, cfg.debt_delivery)
         self.response.reset(self.state.n)
         self.locate()
         if cfg.two_way:
-            report = self.porosity.update(self.location, self.grain_volume, fluid.phi)
-            if report.min_porosity < cfg.porosity_floor:
-                log.warning(
-                    "initial porosity %.3g is below the floor %.3g: %s",
-                    report.min_porosity,
-                    cfg.porosity_floor,
-                    "clipped" if report.clipped_nodes else "solid moved to neighbouring nodes",
-                )
-            for phi in (fluid.phi_n, fluid.phi_nm1):
-                phi.x.array[:] = fluid.phi.x.array
-        self._check_stability()
+            build.initial_porosity(self)
+        build.check_explicit_drag(self)
 
     def _build_exchange(self):
         """The coupling's objects on the fluid's mesh (rebuilt by a remesh)."""
@@ -238,6 +194,10 @@ class CoupledSimulation:
                 self.state.n, previous=self.self_disturbance,
             )  # fmt: skip
 
+    def set_initial_grains(self, state, walls) -> None:
+        """The grains and walls ``initialise`` will build on (a restore before it)."""
+        self._initial_grains, self._initial_walls = state, walls
+
     def build_on_mesh(self) -> None:
         """Rebuild the locator and the coupling's mesh objects on a new fluid mesh."""
         self._build_locator()
@@ -248,22 +208,6 @@ class CoupledSimulation:
         self.location = self.locator.locate(self.state.x)
         if self.location.outside.size:
             raise build.outside_error(self.location, self.state.x, self.t)
-
-    def _check_stability(self):
-        """Refuse up front an explicit drag that cannot be stable: dt K_n / rho_f >= 1."""
-        if self.config.implicit_drag or not self.config.two_way or self.state.n == 0:
-            return
-        forces = self.forces(self.sample_fluid(), self.state.v)
-        self._implicit_fields(forces.coefficient)
-        k_max = self.drag_fields.K_grains.x.array.max(initial=0.0)
-        k_max = self.comm.allreduce(float(k_max), MPI.MAX)
-        rho_min = min(self.drag_parameters.rho1, self.drag_parameters.rho2)
-        ratio = self.scene.time.dt * k_max / rho_min
-        if ratio >= 1.0:
-            raise ValueError(
-                f"coupling.implicit_drag: an explicit drag needs dt K / rho_f < 1 "
-                f"(got {ratio:.3g} with dt = {self.scene.time.dt} s); set implicit_drag = true"
-            )
 
     # ------------------------------------------------------------------ one step
     def step(self, dt: float | None = None) -> CoupledStepStats:
@@ -278,6 +222,7 @@ class CoupledSimulation:
             stats = self._coupled_step(dt, n_sub)
         else:
             fluid_stats = grain_stats = None
+            tally = ContactTally()
             if self.fluid is not None:
                 with self.timer("fluid"):
                     fluid_stats = self.fluid.step(dt)
@@ -285,8 +230,11 @@ class CoupledSimulation:
                 with self.timer("contacts"):
                     for _ in range(n_sub):
                         grain_stats = self.grain_solver.step(dt / n_sub)
+                        tally.add(grain_stats)
             zero = np.zeros(self.dim)
-            stats = CoupledStepStats(self.t + dt, fluid_stats, grain_stats, 0, zero, zero, zero)
+            stats = CoupledStepStats(
+                self.t + dt, fluid_stats, grain_stats, 0, zero, zero, zero, dt, **tally.fields()
+            )
         self.t += dt
         self.steps_done += 1
         return stats
@@ -308,7 +256,7 @@ class CoupledSimulation:
                 if cfg.implicit_drag:
                     c_start = self.coefficients(at_start, st.v)
                     K_fluid = self.response.coefficient(c_start, dt, st.m, self.grain_substeps_last)
-                    self._implicit_fields(K_fluid)
+                    self.set_implicit_drag(K_fluid)
                     u_s = st.v.copy()
                 self.drag_fields.apply(cfg.implicit_drag, self.drag_parameters)
                 delivered, held = self.exchange.send(location, fluid.load)
@@ -325,6 +273,7 @@ class CoupledSimulation:
         gravity = np.asarray(self.scene.gravity, dtype=np.float64)
         received = np.zeros_like(st.v)
         grain_stats = None
+        tally = ContactTally()
         v_start = v_free = st.v.copy()
         for k in range(n_sub):
             with self.timer("coupling"):
@@ -337,6 +286,7 @@ class CoupledSimulation:
                 grain_stats = self.grain_solver.step(
                     h, force=pressure_force, drag_coefficient=rate, fluid_velocity=at_new.u
                 )
+                tally.add(grain_stats)
             accumulate_drag(c, at_new.u, st.v, received)  # += c_p (u - v)
         with self.timer("coupling"):
             self.response.observe(v_start, v_free, st.v)
@@ -360,7 +310,8 @@ class CoupledSimulation:
         return CoupledStepStats(
             t=self.t + dt, fluid=fluid_stats, grains=grain_stats, removed=removed,
             fluid_force=fluid_force, grain_force=grain_force,
-            debt=self.exchange.debt.sum(axis=0) if two_way else np.zeros(self.dim),
+            debt=self.exchange.debt.sum(axis=0) if two_way else np.zeros(self.dim), dt=dt,
+            **tally.fields(),
         )  # fmt: skip
 
     # ------------------------------------------------------------------ pieces of a step
@@ -396,7 +347,8 @@ class CoupledSimulation:
             self.drag_parameters, fluid_at_grains, diameter=2.0 * self.state.r, velocity=velocity
         )
 
-    def _implicit_fields(self, coefficient):
+    def set_implicit_drag(self, coefficient) -> None:
+        """The fluid's implicit drag fields for the grains' coefficients c_p (kg/s) at x^n."""
         velocity = self.state.v
         if self.self_disturbance is not None:
             # the fluid is pulled towards v_p - shift: its drag c_p (u(x_p) + shift - v_p) is
@@ -414,7 +366,7 @@ class CoupledSimulation:
     def write_snapshot(self, run) -> None:
         """Fluid fields and grains at the current time through ``run``."""
         if self.fluid is not None:
-            fields = [self.fluid.v, self.fluid.p, self.fluid.phi]
+            fields = [self.fluid.v, self.fluid.p] + ([self.fluid.phi] if self.coupled else [])
             if self.fluid.a is not None:
                 fields.append(self.fluid.a)
             run.write_fields(self.t, fields)
@@ -439,13 +391,14 @@ class CoupledSimulation:
         return out
 
     # ------------------------------------------------------------------ checkpoints, remesh
-    def write_checkpoint(self, path):
+    def write_checkpoint(self, path, extra=None):
         """Write everything the next step depends on to ``path`` (.h5), atomically
-        (``coupling.persistence``): a run killed while writing keeps the previous checkpoint
+        (``coupling.persistence``), with the named arrays ``extra`` (a run's diagnostics; read
+        back as ``restored_extra``): a run killed while writing keeps the previous checkpoint
         whole. Collective; returns the Path."""
         if not self.initialised:
             self.initialise()
-        return persistence.write(self, path)
+        return persistence.write(self, path, extra)
 
     def restore(self, path) -> "CoupledSimulation":
         """Go on from the checkpoint at ``path``, written by ``write_checkpoint`` for this scene
@@ -461,40 +414,10 @@ class CoupledSimulation:
         persistence.restore(self, path)
         return self
 
-    def adopt_grains(self, state, walls) -> None:
-        """Take ``state`` and ``walls`` as the grains (a restore); before ``initialise``, as
-        the initial grains."""
-        if not self.initialised:
-            self._initial_grains, self._initial_walls = state, walls
-            return
-        from grains.solver import GrainSolver
-
-        self.state, self.walls = state, walls
-        self.grain_solver = GrainSolver(state, self.scene.grains, walls, gravity=self.scene.gravity)
-        if self.coupled:
-            from coupling.porosity import grain_volume
-
-            self.grain_volume = grain_volume(state.r, self.dim)
-            self.exchange.reset(state.n)
-            self.response.reset(state.n)
-            if self.self_disturbance is not None:
-                self.self_disturbance.reset(state.n)
-            self.locator.reset()
-            self.locate()
-
     def remesh(self) -> dict:
-        """Remesh along a = 0.5 (``scene.adapt``) and go on on the new mesh. Collective.
-
-        A new Domain from ``meshes.adapt.remesh`` (same geometry and named boundaries); a new
-        FluidSolver of the same config on it, whose state (every time level of v, p, a, the
-        porosity levels, dt_prev) ``coupling.transfer.transfer_fluid`` moves; with grains, a
-        new locator, porosity field and exchange objects, the porosity recomputed from the
-        grains and brought back to the old pore volume integral(phi)
-        (``transfer.conserve_porosity``), then a corrected so that integral(a phi) is kept:
-        liquid and gas volumes both go across. The grains, their walls, the debt and the ledger
-        are untouched. Timers ``remesh/mesh``, ``remesh/fluid_build``, ``remesh/transfer``.
-        Returns the record appended to ``remesh_log`` (``coupling.remeshing.remesh``).
-        """
+        """Remesh along a = 0.5 (``scene.adapt``) and go on on the new mesh
+        (``coupling.remeshing.remesh``); returns the record appended to ``remesh_log``.
+        Collective."""
         record = remeshing.remesh(self)
         self.remesh_log.append(record)
         self.remeshes += 1

@@ -25,8 +25,10 @@ def parts(scene) -> list[str]:
     return [name for name in ("fluid", "grains", "coupling") if getattr(scene, name)]
 
 
-def write(sim, path):
-    """Write ``sim``'s checkpoint to ``path``, atomically; returns its Path. Collective."""
+def write(sim, path, extra: dict[str, np.ndarray] | None = None):
+    """Write ``sim``'s checkpoint to ``path``, atomically, with the arrays ``extra`` (the run's
+    diagnostics, replicated; read back as ``sim.restored_extra``); returns its Path.
+    Collective."""
     from coupling.checkpoint import write_checkpoint
 
     functions, arrays = {}, {}
@@ -63,6 +65,7 @@ def write(sim, path):
             "clip_events": sim.porosity.clip_events,
             "clipped_volume_total": sim.porosity.clipped_volume_total,
         }
+    arrays |= {f"extra.{k}": np.asarray(v) for k, v in (extra or {}).items()}
     return write_checkpoint(
         path, functions=functions, arrays=arrays, metadata=metadata, domain=sim.domain,
         comm=sim.comm,
@@ -86,7 +89,7 @@ def restore(sim, path) -> None:
         from grains.state import GrainState
 
         state = GrainState(**prefixed(arrays, "grains."))
-        sim.adopt_grains(state, walls_from(prefixed(arrays, "walls."), sim.dim))
+        adopt_grains(sim, state, walls_from(prefixed(arrays, "walls."), sim.dim))
     if not sim.initialised:
         sim.build(("grains", "locator", "porosity"))
         sim.initialised = True
@@ -115,6 +118,7 @@ def restore(sim, path) -> None:
     sim.remeshes = int(metadata.get("remeshes", 0))
     sim.remeshed_at = int(metadata.get("remeshed_at", -1))
     sim.fluid_at_grains = None
+    sim.restored_extra = prefixed(arrays, "extra.")
     if metadata.get("dt") != sim.scene.time.dt:
         log.warning(
             "restore: the checkpoint's run stepped with dt = %s s, this scene with %s s: "
@@ -138,3 +142,25 @@ def walls_from(arrays: dict[str, np.ndarray], dim: int):
 
 def prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
     return {k.removeprefix(prefix): v for k, v in arrays.items() if k.startswith(prefix)}
+
+
+def adopt_grains(sim, state, walls) -> None:
+    """Take ``state`` and ``walls`` as the grains (a restore); before ``initialise``, as
+    the initial grains."""
+    if not sim.initialised:
+        sim.set_initial_grains(state, walls)
+        return
+    from grains.solver import GrainSolver
+
+    sim.state, sim.walls = state, walls
+    sim.grain_solver = GrainSolver(state, sim.scene.grains, walls, gravity=sim.scene.gravity)
+    if sim.coupled:
+        from coupling.porosity import grain_volume
+
+        sim.grain_volume = grain_volume(state.r, sim.dim)
+        sim.exchange.reset(state.n)
+        sim.response.reset(state.n)
+        if sim.self_disturbance is not None:
+            sim.self_disturbance.reset(state.n)
+        sim.locator.reset()
+        sim.locate()

@@ -1,11 +1,13 @@
 """Grains that leave the mesh: located in no cell after a coupled step, they are removed and
-counted, their debt counted as lost (``CouplingConfig.remove_outside``; False: an error)."""
+counted, their debt counted as lost (``CouplingConfig.remove_outside``; False:
+``coupling.events.GrainsLeftMesh``)."""
 
 import logging
 
 import numpy as np
 
 from coupling.build import beyond_open_side, outside_error
+from coupling.events import GrainsLeftMesh
 
 log = logging.getLogger("sparge")
 
@@ -18,7 +20,7 @@ def relocate(sim) -> int:
         sim.location = location
         return 0
     if not sim.config.remove_outside:
-        raise outside_error(location, sim.state.x, sim.t)
+        raise GrainsLeftMesh(str(outside_error(location, sim.state.x, sim.t)))
     keep = np.ones(sim.state.n, dtype=bool)
     keep[location.outside] = False
     through_walls = int(np.count_nonzero(~beyond_open_side(sim.scene, sim.state.x[~keep])))

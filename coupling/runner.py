@@ -1,38 +1,124 @@
-"""The run loop of every simulation: steps to ``scene.time.t_end`` with history, snapshots,
-checkpoints and diagnostics."""
+"""The run loop of every simulation and demo: steps to ``scene.time.t_end`` with history,
+snapshots, checkpoints and diagnostics, and a failure policy.
 
-from coupling.coupled import CHECKPOINT_NAME
+    sim = CoupledSimulation(scene, run.comm)
+    result = sim.run(run, diagnostics=[GasBalance(gap), StepCounts()], failure="stop")
+
+Per step: ``sim.step(dt)``; every diagnostic's ``after_step``; ``on_step(sim, stats)``; then,
+with a ``run`` (``coupling.outputs.Run``): a ``history.csv`` row of the diagnostics' ``values``
+every ``output.history_every`` steps, each diagnostic's ``output`` at its own period, the fluid
+fields and grains every ``output.fields_every`` steps, a checkpoint (with the diagnostics'
+states) every ``output.checkpoint_every`` steps. The last step always writes history and
+snapshots. A run whose ``run.restart_from`` names a checkpoint (the demos' ``--restart``) goes
+on from it, its diagnostics too.
+"""
+
+import logging
+
+from coupling.diagnostics import ContactConvergence, StateScalars
+from coupling.events import failures
+
+log = logging.getLogger("sparge")
+
+#: the name of the checkpoint in a run folder (``output.checkpoint_every``)
+CHECKPOINT_NAME = "checkpoint.h5"
+#: what a failed step does: raise its exception, or stop the run there and report it
+FAILURE_POLICIES = ("raise", "stop")
 
 
-def run(sim, run=None, *, on_step=None) -> dict:
-    """Step ``sim`` to ``scene.time.t_end``, writing through ``run`` (a coupling.outputs.Run) if
-    given, with a checkpoint ``run.out / CHECKPOINT_NAME`` every ``output.checkpoint_every``
-    steps; ``on_step(sim, stats)`` is called after every step. A restored simulation goes on
-    from its step; so does one whose ``run.restart_from`` names a checkpoint (the demos'
-    ``--restart``). Returns a small summary."""
+def run(sim, run=None, *, diagnostics=None, on_step=None, failure: str = "raise",
+        step_size=None) -> dict:  # fmt: skip
+    """Step ``sim`` to ``scene.time.t_end``; returns the diagnostics' summaries and ``steps``,
+    ``t`` (s), ``grains_removed``, ``failure`` (the failed step's message, or "").
+
+    Args:
+        run: a ``coupling.outputs.Run`` to write through, or None (no outputs).
+        diagnostics: ``coupling.diagnostics`` objects (None: ``StateScalars``, the
+            simulation's own scalars); with grains, a ``ContactConvergence`` is added unless
+            one is given.
+        on_step: ``on_step(sim, stats)`` after every step (and the diagnostics).
+        failure: what a step failing with ``fluid.FluidSolverError`` or a
+            ``coupling.events.SimulationFailure`` does: "raise" (the exception goes on) or
+            "stop" (logged; the fields and grains written as they are; the run returns).
+        step_size: None (``scene.time.steps`` steps of ``scene.time.dt``) or a function
+            ``step_size(sim) -> dt`` (s, for example a CFL limit), each step clipped to
+            reach ``t_end`` exactly.
+    """
+    if failure not in FAILURE_POLICIES:
+        raise ValueError(f"failure: must be one of {FAILURE_POLICIES} (got {failure!r})")
+    diagnostics = [StateScalars()] if diagnostics is None else list(diagnostics)
+    if sim.scene.grains is not None and not any(
+        isinstance(d, ContactConvergence) for d in diagnostics
+    ):
+        diagnostics.append(ContactConvergence())
+    names = [d.name for d in diagnostics]
+    if len(set(names)) != len(names):
+        raise ValueError(f"diagnostics: their names must differ (got {names})")
     if run is not None:
         sim.timer = run.timer
-        restart = getattr(run, "restart_from", None)  # --restart on the command line
+        restart = getattr(run, "restart_from", None)
         if restart is not None:
             sim.restore(restart)
             run.restart_from = None
     if not sim.initialised:
         sim.initialise()
-    out = sim.scene.output
-    steps = sim.scene.time.steps
-    for _ in range(steps - sim.steps_done):  # a restored run goes on where it stopped
-        stats = sim.step()
+    for d in diagnostics:
+        d.start(sim, run)
+        stored = {k.removeprefix(f"{d.name}."): v for k, v in sim.restored_extra.items()
+                  if k.startswith(f"{d.name}.")}  # fmt: skip
+        if stored:
+            d.restore(stored)
+    time = sim.scene.time
+    message = ""
+    while not _done(sim, step_size):
+        dt = None if step_size is None else min(step_size(sim), time.t_end - sim.t)
+        try:
+            stats = sim.step(dt)
+        except failures() as error:
+            if failure == "raise":
+                raise
+            log.error("%s: stopped at t = %.6g s: %s", sim.scene.name, sim.t, error)
+            message = str(error)
+            if run is not None:
+                sim.write_snapshot(run)
+            break
+        for d in diagnostics:
+            d.after_step(sim, stats)
         if on_step is not None:
             on_step(sim, stats)
-        if run is None:
-            continue
-        k = sim.steps_done
-        if k % out.history_every == 0 or k == steps:
-            run.record(k, sim.t, **sim.diagnostics())
-        if (out.fields_every and k % out.fields_every == 0) or k == steps:
-            sim.write_snapshot(run)
-        run.progress(sim.t)
-        if out.checkpoint_every and k % out.checkpoint_every == 0:
-            with sim.timer("output"):
-                sim.write_checkpoint(run.out / CHECKPOINT_NAME)
-    return {"steps": sim.steps_done, "t": sim.t, "grains_removed": sim.removed_total}
+        if run is not None:
+            _write(sim, run, diagnostics, last=_done(sim, step_size))
+    result = {"steps": sim.steps_done, "t": sim.t, "grains_removed": sim.removed_total}
+    result["failure"] = message
+    for d in diagnostics:
+        result |= d.summary(sim)
+    return result
+
+
+def _done(sim, step_size) -> bool:
+    time = sim.scene.time
+    if step_size is None:
+        return sim.steps_done >= time.steps
+    return sim.t >= time.t_end * (1 - 1e-9)
+
+
+def _write(sim, run, diagnostics, last: bool) -> None:
+    out, k = sim.scene.output, sim.steps_done
+    if k % out.history_every == 0 or last:
+        row = {}
+        for d in diagnostics:
+            row |= d.values(sim)
+        if row:
+            run.record(k, sim.t, **row)
+    for d in diagnostics:
+        if (d.every and k % d.every == 0) or last:
+            d.output(sim, run)
+    if (out.fields_every and k % out.fields_every == 0) or last:
+        sim.write_snapshot(run)
+    run.progress(sim.t)
+    if out.checkpoint_every and k % out.checkpoint_every == 0:
+        extra = {}
+        for d in diagnostics:
+            extra |= {f"{d.name}.{key}": value for key, value in d.state().items()}
+        with sim.timer("output"):
+            sim.write_checkpoint(run.out / CHECKPOINT_NAME, extra=extra)

@@ -18,196 +18,56 @@
 # $g + \Delta t\, u_n \ge 0$, $|P_t| \le \mu P_n$, by nonlinear Gauss–Seidel; $x \mathrel{+}=
 # \Delta t\, v$.
 #
-# **Implementation.** The column is built on a square lattice of pitch $2 r_{max}$ with radii
-# drawn in $[0.6, 1]\, r_{max}$, each grain moved at random inside its cell (seeded), so it
-# is disordered and first settles a little under its own weight;
-# the floor is a plane with a row of fixed grains glued on it (roughness); the wall at
-# $x = 0$ is a half-space.
+# **The scene** (``coupling.scenes.column_collapse``): a disordered column on a lattice, a rough
+# floor of fixed grains and a wall at x = 0; PNGs of the grains (``grains_*.png``) at the start,
+# at a quarter of the run and at the end.
 
 # %%
-from dataclasses import dataclass
-
-import numpy as np
-
 from coupling.cli import demo_main
-from coupling.scene import OutputConfig, Scene, TimeConfig
-from grains import (
-    ContactConfig,
-    GaussSeidelConfig,
-    GenerationConfig,
-    GrainsConfig,
-    GrainSolver,
-    GrainState,
-    Material,
-    Walls,
-)
-
-
-@dataclass(frozen=True)
-class Case:
-    """Physical parameters (SI)."""
-
-    width: float = 0.04  # L0, m
-    aspect_ratio: float = 2.0  # H0 / L0
-    grain_radius: float = 1e-3  # largest radius, m
-    friction: float = 0.5
-    density: float = 2500.0  # kg/m^3
-    seed: int = 0
-
-    def __post_init__(self):
-        if not self.width > 0:
-            raise ValueError(f"width: must be > 0 m (got {self.width!r})")
-        if not self.aspect_ratio > 0:
-            raise ValueError(f"aspect_ratio: must be > 0 (got {self.aspect_ratio!r})")
-        if not 0 < self.grain_radius < self.width / 4:
-            raise ValueError(f"grain_radius: must be in (0, width/4) m (got {self.grain_radius!r})")
-        if not self.friction >= 0:
-            raise ValueError(f"friction: must be >= 0 (got {self.friction!r})")
-        if not self.density > 0:
-            raise ValueError(f"density: must be > 0 kg/m^3 (got {self.density!r})")
-
-
-def build_scene(case: Case, quick: bool) -> Scene:
-    """Every section from the case; quick: a column half as wide, a shorter run."""
-    if quick:
-        case = Case(**{**case.__dict__, "width": min(case.width, 20 * case.grain_radius)})
-    r = case.grain_radius
-    h0 = case.aspect_ratio * case.width
-    t_collapse = float(6.0 * np.sqrt(h0 / 9.81))  # the front stops within a few sqrt(H0/g)
-    dt = float(0.1 * r / np.sqrt(2 * 9.81 * h0))  # a grain falling H0 moves r/10 a step
-    count = int(case.width // (2 * r)) * int(h0 // (2 * r))
-    grains = GrainsConfig(
-        materials=(Material(density=case.density),),
-        contact=ContactConfig(friction=case.friction, alert_distance=0.5 * r),
-        gauss_seidel=GaussSeidelConfig(tolerance=1e-2 * 9.81 * dt, max_iterations=1000),
-        generation=GenerationConfig(
-            count=count, radius_min=0.6 * r, radius_max=r, distribution="uniform", seed=case.seed
-        ),
-    )
-    return Scene(
-        name="column_collapse",
-        dim=2,
-        gravity=(0.0, -9.81),
-        case=case,
-        grains=grains,
-        time=TimeConfig(dt=dt, t_end=t_collapse),
-        output=OutputConfig(history_every=20, fields=False, png_times=(0.0, t_collapse / 4)),
-    )
-
+from coupling.outputs import read_history
+from coupling.scenes.column_collapse import Case, build_scene, simulate
 
 # %% [markdown]
-# The column, the rough floor and the wall:
+# ## The spreading
+# The front and the height over time (``history.csv``), in units of the column's width.
 
 
 # %%
-def column(case: Case, scene: Scene):
-    gen = scene.grains.generation
-    rng = np.random.default_rng(gen.seed)
-    r = case.grain_radius
-    pitch = 2.0 * r
-    nx = int(case.width // pitch)
-    ny = int(case.aspect_ratio * case.width // pitch)
-    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-    x = np.c_[r + pitch * i.ravel(), 2.0 * r + r + pitch * j.ravel()]
-    radii = rng.uniform(gen.radius_min, gen.radius_max, len(x))
-    # disorder: each grain moved at random within its lattice cell
-    x += rng.uniform(-1.0, 1.0, x.shape) * (r - radii)[:, None]
-    # the floor: fixed grains of radius r/2 every r, from the wall to far downstream
-    reach = case.width * (2.0 + 3.0 * case.aspect_ratio)
-    xf = np.arange(0.5 * r, reach, r)
-    floor = np.c_[xf, np.full_like(xf, 0.5 * r)]
-    x = np.r_[floor, x]
-    radii = np.r_[np.full(len(xf), 0.5 * r), radii]
-    fixed = np.r_[np.ones(len(xf), bool), np.zeros(len(radii) - len(xf), bool)]
-    state = GrainState.from_radii(x, radii, case.density, fixed=fixed)
-    walls = Walls.from_planes([[0.0, 0.0], [0.0, 0.0]], [[1.0, 0.0], [0.0, 1.0]])
-    return state, walls
+def plot_spreading(run, case) -> None:
+    if run.comm.rank != 0:
+        return
+    import matplotlib
 
-
-def draw(state, case, t):
+    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.collections import EllipseCollection
 
-    fig, ax = plt.subplots(figsize=(9, 3.2))
-    free = ~state.fixed
-    d = 2 * state.r
-    col = EllipseCollection(
-        d,
-        d,
-        0,
-        units="x",
-        offsets=state.x,
-        offset_transform=ax.transData,
-        facecolors=np.where(free, "tab:orange", "0.4"),
-        edgecolors="none",
-    )
-    ax.add_collection(col)
-    ax.set_xlim(0, case.width * (1.5 + 3.0 * case.aspect_ratio))
-    ax.set_ylim(0, 1.1 * case.aspect_ratio * case.width)
-    ax.set_aspect("equal")
-    ax.set_title(f"t = {t:.3f} s")
-    ax.set_xlabel("x (m)")
-    return fig
-
-
-def front_and_height(state, case):
-    free = ~state.fixed
-    x, r = state.x[free], state.r[free]
-    # the front: the farthest grain still touching the bulk (within 2 diameters of another)
-    order = np.argsort(x[:, 0])
-    xs = x[order, 0] + r[order]
-    gaps = np.diff(xs)
-    cut = np.nonzero(gaps > 4 * case.grain_radius)[0]
-    front = xs[cut[0]] if cut.size else xs[-1]
-    return front, float(np.max(x[:, 1] + r))
+    history = read_history(run.out / "history.csv")
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.plot(history["t"], history["front"] / case.width, label="front / L0")
+    ax.plot(history["t"], history["height"] / case.width, label="height / L0")
+    ax.set_xlabel("t (s)")
+    ax.legend()
+    run.save_png("spreading", fig)
 
 
 # %% [markdown]
-# The run: release, step, record the front and the height.
+# ## The check
+# The experiments' runout (L - L0) / L0 is about 1.2 a for aspect ratios a up to 3; the check
+# prints the measured one beside it. This comparison is not held by a test (a 2D column of a
+# few hundred disks is not the experiments' 3D column; the quick run stops early).
 
 
 # %%
-def simulate(scene: Scene, run) -> dict:
-    case = scene.case
-    state, walls = column(case, scene)
-    solver = GrainSolver(state, scene.grains, walls, gravity=scene.gravity)
-    dt, steps = scene.time.dt, scene.time.steps
-    png = sorted(scene.output.png_times)
-    t, iterations = 0.0, 0
-    for step in range(1, steps + 1):
-        while png and png[0] <= t:
-            run.save_png(f"grains_t{png.pop(0):.3f}", draw(state, case, t))
-        with run.timer("grains"):
-            stats = solver.step(dt)
-        t += dt
-        iterations += stats.iterations
-        if step % scene.output.history_every == 0 or step == steps:
-            front, height = front_and_height(state, case)
-            run.record(
-                step,
-                t,
-                front=front,
-                height=height,
-                contacts=stats.contacts,
-                sweeps=stats.iterations,
-                residual=stats.residual,
-                kinetic_energy=state.kinetic_energy(),
-            )
-            run.progress(t)
-    run.write_grains(t, state.x, state.r, v=state.v, omega=state.omega)
-    run.save_png("grains_final", draw(state, case, t))
-    front, height = front_and_height(state, case)
-    return {
-        "aspect_ratio": case.aspect_ratio,
-        "runout": (front - case.width) / case.width,
-        "final_height": height / case.width,
-        "duration": t,
-        "grains": int((~state.fixed).sum()),
-        "gauss_seidel_cap_hits": solver.cap_hits,
-        "mean_sweeps_per_step": iterations / steps,
-        "final_kinetic_energy_J": state.kinetic_energy(),
-    }
+def run_demo(scene, run) -> dict:
+    summary = simulate(scene, run)
+    plot_spreading(run, scene.case)
+    expected = 1.2 * scene.case.aspect_ratio
+    ratio = summary["runout"] / expected
+    print(f"check: runout {summary['runout']:.2f}, {ratio:.2f} times the experiments' "
+          f"1.2 a = {expected:.2f} (not a verified figure)")  # fmt: skip
+    return summary
 
 
+# %%
 if __name__ == "__main__":
-    demo_main(Case, build_scene, simulate)
+    demo_main(Case, build_scene, run_demo)

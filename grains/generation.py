@@ -147,6 +147,11 @@ def deposit(
     if not settled:
         speed = float(np.sqrt(np.mean(np.sum(state.v**2, axis=1))))
         log.warning("deposit: not settled after %.3g s (max speed %.3g m/s)", t, speed)
+    if solver.cap_hits:
+        log.info(
+            "deposit: %d of %d steps stopped at the Gauss-Seidel cap (%d sweeps)",
+            solver.cap_hits, steps, solver.max_iterations,
+        )  # fmt: skip
     tops = state.x[:, -1] + state.r
     top = float(np.quantile(tops, 0.99))
     fraction = bulk_fraction(state.x, state.r, lo, hi, top, 4.0 * radii.max())

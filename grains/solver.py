@@ -101,7 +101,6 @@ class GrainSolver:
         self.max_iterations = config.gauss_seidel.max_iterations
         self.relaxation = config.gauss_seidel.relaxation
         self.cap_hits = 0
-        self._worst_cap_residual = 0.0  # residual / tolerance since the last cap report
         self.steps = 0
         n, nw = state.n, self.walls.count
         ncol_w = 1 if self.dim == 2 else 3
@@ -274,16 +273,11 @@ class GrainSolver:
         self.steps += 1
         if cap_hit:
             self.cap_hits += 1
-            self._worst_cap_residual = max(self._worst_cap_residual, residual / tolerance)
-            if self.cap_hits & (self.cap_hits - 1) == 0:  # at 1, 2, 4, 8, ... hits
-                log.warning(
-                    "Gauss-Seidel hit its cap (%d sweeps) in %d of %d steps; since the last "
-                    "report the residual reached %.3g times its tolerance (%.3g m/s): those "
-                    "steps' contacts are converged only that far (next report at %d hits)",
-                    iterations, self.cap_hits, self.steps, self._worst_cap_residual, tolerance,
-                    2 * self.cap_hits,
-                )  # fmt: skip
-                self._worst_cap_residual = 0.0
+            log.debug(
+                "Gauss-Seidel hit its cap (%d sweeps) at grain step %d: residual %.3g m/s, "
+                "%.3g times its tolerance (%d cap hits so far)",
+                iterations, self.steps, residual, residual / tolerance, self.cap_hits,
+            )  # fmt: skip
         t5 = time.perf_counter()
         return StepStats(
             iterations=int(iterations),

@@ -4,20 +4,19 @@ import json
 
 import numpy as np
 import pytest
-from demo_scripts import load_demo
 
 from coupling.cli import make_scene
 from coupling.config_io import SceneError
-
-demo = load_demo("air_injection")
+from coupling.diagnostics import count_runs
+from coupling.scenes import air_injection
 
 
 def scene(*sets, quick=True):
-    return make_scene(demo.Case, demo.build_scene, quick=quick, sets=sets)
+    return make_scene(air_injection.Case, air_injection.build_scene, quick=quick, sets=sets)
 
 
 def test_presets_resolve_and_paper_values():
-    paper = demo.Case(preset="paper").resolved()
+    paper = air_injection.Case(preset="paper").resolved()
     assert paper.radius == pytest.approx(0.495e-4)
     assert (paper.grain_density, paper.liquid_density, paper.liquid_viscosity) == (
         1050.0,
@@ -64,9 +63,9 @@ def test_bad_injection_inputs_are_refused_before_any_work(sets, start):
 
 
 def test_count_runs():
-    assert demo.count_runs(np.array([0, 1, 1, 0, 1, 0, 0, 1], bool)) == 3
-    assert demo.count_runs(np.zeros(5, bool)) == 0
-    assert demo.count_runs(np.ones(5, bool)) == 1
+    assert count_runs(np.array([0, 1, 1, 0, 1, 0, 0, 1], bool)) == 3
+    assert count_runs(np.zeros(5, bool)) == 0
+    assert count_runs(np.ones(5, bool)) == 1
 
 
 @pytest.mark.mpi
@@ -75,7 +74,10 @@ def test_quick_run(comm, mpi_tmp_path):
 
     out = mpi_tmp_path / "air"
     summary = demo_main(
-        demo.Case, demo.build_scene, demo.simulate, argv=["--quick", "--out", str(out)]
+        air_injection.Case,
+        air_injection.build_scene,
+        air_injection.simulate,
+        argv=["--quick", "--out", str(out)],
     )
     assert summary["failure"] == "", summary["failure"]
     assert summary["finite"]
@@ -119,7 +121,13 @@ def test_quick_run_is_the_same_serial_and_on_2_ranks(comm, mpi_tmp_path):
 
     def quick(out, **kwargs):
         argv = ["--quick", "--out", str(mpi_tmp_path / out)]
-        return demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv, **kwargs)
+        return demo_main(
+            air_injection.Case,
+            air_injection.build_scene,
+            air_injection.simulate,
+            argv=argv,
+            **kwargs,
+        )
 
     parallel = quick("parallel")
     serial = quick(f"serial{comm.rank}", comm=MPI.COMM_SELF)
@@ -128,3 +136,29 @@ def test_quick_run_is_the_same_serial_and_on_2_ranks(comm, mpi_tmp_path):
     assert parallel["steps"] == serial["steps"]
     for key, tolerance in PARTITION_TOLERANCE.items():
         assert parallel[key] == pytest.approx(serial[key], rel=tolerance), key
+
+
+def test_restart_equals_the_continuous_run(tmp_path):
+    """``--restart`` from the quick run's checkpoint at step 10 gives the continuous run's
+    summary, bit for bit: the diagnostics' accumulated gas volumes, emission mask, peaks and
+    solver counts go through the checkpoint with the simulation."""
+    from mpi4py import MPI
+
+    from coupling.cli import demo_main
+
+    def quick(out, *argv):
+        argv = ["--quick", "--out", str(tmp_path / out), *argv]
+        return demo_main(
+            air_injection.Case, air_injection.build_scene, air_injection.simulate, argv=argv,
+            comm=MPI.COMM_SELF,
+        )  # fmt: skip
+
+    whole = quick("whole")
+    half = quick("half", "--set", "case.t_end=0.02", "--set", "output.checkpoint_every=10")
+    assert half["steps"] == 10
+    restarted = quick("restarted", "--restart", str(tmp_path / "half" / "checkpoint.h5"))
+    assert restarted["steps"] == whole["steps"] == 20
+    assert whole["gas_injected"] > 0 and whole["mean_displacement"] > 0
+    for key, value in whole.items():
+        if key not in ("timings", "ranks"):
+            assert restarted[key] == value, key

@@ -8,19 +8,23 @@ at the default 0.06 L/min, and at 0.6 L/min the fluidised zone above the inlet i
 """
 
 import pytest
-from demo_scripts import load_demo
 from mpi4py import MPI
 
 from coupling.cli import demo_main
-
-demo = load_demo("air_injection")
+from coupling.scenes import air_injection
 
 
 def run(tmp_path, *sets):
     argv = ["--out", str(tmp_path), "--set", "case.snapshots=1"]
     for item in sets:
         argv += ["--set", item]
-    return demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv, comm=MPI.COMM_SELF)
+    return demo_main(
+        air_injection.Case,
+        air_injection.build_scene,
+        air_injection.simulate,
+        argv=argv,
+        comm=MPI.COMM_SELF,
+    )
 
 
 @pytest.fixture(scope="module")

@@ -18,17 +18,16 @@ import dataclasses
 
 import numpy as np
 import pytest
-from demo_scripts import load_demo
 from mpi4py import MPI
 
 from coupling.coupled import CoupledSimulation
+from coupling.scenes import air_injection
 
 
 def lifted_bed(steps: int = 16, **coupling) -> tuple[np.ndarray, float]:
     """The grains' mean vertical velocity after each step (m/s), and Q / W (m/s)."""
-    demo = load_demo("air_injection")
-    case = demo.Case(preset="fine", width=0.006, bed_height=0.004, t_end=steps * 1e-3)
-    scene = demo.build_scene(case, quick=False)
+    case = air_injection.Case(preset="fine", width=0.006, bed_height=0.004, t_end=steps * 1e-3)
+    scene = air_injection.build_scene(case, quick=False)
     scene = dataclasses.replace(scene, coupling=dataclasses.replace(scene.coupling, **coupling))
     c = case.resolved()
     q_over_w = c.flow_rate * 1e-3 / 60 / c.gap / c.width

@@ -1,17 +1,17 @@
-"""The fluidized-bed demo at its quick size: the pressure drop levels off at the bed's weight."""
+"""The fluidized-bed scene at its quick size: the pressure drop levels off at the bed's weight."""
 
 import numpy as np
-from demo_scripts import load_demo
+
+from coupling.scenes import fluidized_bed
 
 
 def test_pressure_drop_rises_then_levels_at_the_bed_weight(mpi_tmp_path):
-    demo = load_demo("fluidized_bed")
     from coupling.cli import demo_main
 
     summary = demo_main(
-        demo.Case,
-        demo.build_scene,
-        demo.simulate,
+        fluidized_bed.Case,
+        fluidized_bed.build_scene,
+        fluidized_bed.simulate,
         argv=["--quick", "--out", str(mpi_tmp_path / "bed"), "--set", "output.grains=false"],
     )
     drop = np.array(summary["pressure_drop"])
@@ -22,7 +22,7 @@ def test_pressure_drop_rises_then_levels_at_the_bed_weight(mpi_tmp_path):
     # Darcy regime first: the drop grows in proportion to the flow (within 10 %) ...
     # The quick run's first four samples (after the bed has settled in the liquid) lie below
     # half the bed's weight, where its grains stay put; nearer the weight, loose grains on the
-    # floor rise and dP / U falls (demos/fluidized_bed.py, build_scene). Over 10 deposits the
+    # floor rise and dP / U falls (docs/verification.md, "Fluidised bed"). Over 10 deposits the
     # spread of these four slopes is 1.9-3.3 % (mean 2.8 %; it was 3.9-12.4 %, mean 7.5 %,
     # before the settling phase, the denser samples and the tighter contact tolerance) and the
     # fourth lies at 0.18-0.31 W; for a fixed bed Di Felice's law alone (C_D and chi depend on

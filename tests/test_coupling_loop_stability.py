@@ -9,13 +9,13 @@ slip; 50 % margin for transients and contacts), checked at every step.
 
 import numpy as np
 import pytest
-from demo_scripts import load_demo
 from mpi4py import MPI
 
 import meshes
 from coupling.closed_forms import terminal_velocity
 from coupling.coupled import CoupledSimulation, CouplingConfig
 from coupling.scene import Scene, TimeConfig
+from coupling.scenes import air_injection
 from fluid import BoundaryCondition, FluidConfig, Phase, inlet
 from grains.config import GrainsConfig, Material
 from grains.state import GrainState
@@ -145,9 +145,8 @@ def test_dense_bed_at_rest_stays_at_rest(coupling):
     The exchange stays balanced to round-off."""
     from coupling.cli import make_scene
 
-    demo = load_demo("air_injection")
     sets = ("case.preset=fine", "case.flow_rate=1e-9", "time.t_end=0.1", *coupling)
-    scene = make_scene(demo.Case, demo.build_scene, quick=True, sets=sets)
+    scene = make_scene(air_injection.Case, air_injection.build_scene, quick=True, sets=sets)
     case = scene.case
     ethanol = scene.fluid.phases[0]
     r_min = scene.grains.generation.radius_min

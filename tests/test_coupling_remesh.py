@@ -5,7 +5,6 @@ the allowed multiple of the grain diameter are refused before any work."""
 
 import numpy as np
 import pytest
-from demo_scripts import load_demo
 from mpi4py import MPI
 
 from coupling.cli import make_scene
@@ -14,6 +13,7 @@ from coupling.coupled import CHECKPOINT_NAME, CoupledSimulation
 from coupling.outputs import Run
 from coupling.remeshing import global_cells, remesh_due
 from coupling.scene import TimeConfig
+from coupling.scenes import air_injection
 
 #: remesh every 2 steps along a 1 mm band at 0.7 mm cells (the quick grains' largest diameter
 #: is 0.33 mm: the default multiple 2 allows 0.66 mm)
@@ -21,11 +21,10 @@ from coupling.scene import TimeConfig
 ADAPT = ("case.preset=fine", "adapt.every=2", "adapt.min_cell_size=7e-4", "adapt.band_width=1e-3")
 
 
-demo = load_demo("air_injection")
-
-
 def scene(*sets):
-    return make_scene(demo.Case, demo.build_scene, quick=True, sets=(*ADAPT, *sets))
+    return make_scene(
+        air_injection.Case, air_injection.build_scene, quick=True, sets=(*ADAPT, *sets)
+    )
 
 
 def _grain_arrays(sim) -> dict[str, np.ndarray]:

@@ -224,12 +224,10 @@ def test_dry_grains_restart(tmp_path):
 def test_demo_command_line_restart(tmp_path):
     """``--restart`` on the demos' command line: the settling demo stopped at step 25 with a
     checkpoint at step 20, restarted into the same folder, ends where the whole run ends."""
-    from demo_scripts import load_demo  # here: a subprocess below imports this module
-
     from coupling.cli import demo_main
     from coupling.outputs import read_grains, read_history
+    from coupling.scenes import settling as demo
 
-    demo = load_demo("settling")
     sets = ["--set", "case.count=2", "--set", "output.checkpoint_every=10"]
 
     def main(out, *more):

@@ -330,19 +330,19 @@ def test_position_tolerance_must_be_positive(value):
         GaussSeidelConfig(position_tolerance=value)
 
 
-def test_cap_hits_are_reported_once_per_doubling(caplog):
-    """Every step of a pile capped at 2 sweeps hits the cap: counted each time, logged at the
-    1st, 2nd, 4th, 8th and 16th hit (a run of 1,500 capped steps writes 11 lines, not 1,500)."""
+def test_cap_hits_are_counted_and_logged_per_step_at_debug_only(caplog):
+    """Every step of a pile capped at 2 sweeps hits the cap: counted each time, one DEBUG line
+    each with its residual, nothing at WARNING (the run loop summarises them per output
+    interval: coupling.diagnostics.ContactConvergence)."""
     solver = falling_pile(GaussSeidelConfig(tolerance=1e-12, max_iterations=2))
     for _ in range(5):  # into contact with the floor
         solver.step(4e-4)
     hits_before = solver.cap_hits
     caplog.clear()
-    with caplog.at_level("WARNING", logger="grains"):
+    with caplog.at_level("DEBUG", logger="grains"):
         for _ in range(20):
             assert solver.step(4e-4).cap_hit
     assert solver.cap_hits == hits_before + 20
-    reported = [r.getMessage() for r in caplog.records if "hit its cap" in r.getMessage()]
-    expected = [k for k in range(hits_before + 1, solver.cap_hits + 1) if k & (k - 1) == 0]
-    assert len(reported) == len(expected) and reported, reported
-    assert f"in {expected[-1]} of" in reported[-1]
+    reported = [r for r in caplog.records if "hit its cap" in r.getMessage()]
+    assert len(reported) == 20 and all(r.levelname == "DEBUG" for r in reported)
+    assert f"({solver.cap_hits} cap hits so far)" in reported[-1].getMessage()

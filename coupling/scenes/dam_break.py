@@ -1,0 +1,134 @@
+"""The dam-break scene of Martin & Moyce (1952): a water column of width a and height 2a
+against the left wall of a tank of air collapses under gravity; the fluids alone (no grains).
+
+A gmsh rectangle of the tank, a sharp (one-cell) initial interface, the adaptive step from the
+CFL target; ``simulate`` reads the front Z = x_front / a against T = t sqrt(2 g / a) and the
+height at the wall H = h / (2a) against tau = t sqrt(g / a) from the a = 0.5 crossings after
+every step.
+"""
+
+import math
+from dataclasses import dataclass
+
+from coupling.coupled import CoupledSimulation
+from coupling.diagnostics import Diagnostic
+from coupling.scene import OutputConfig, Scene, TimeConfig
+from fluid import BoundaryCondition, FluidConfig, Phase, TimeScheme
+from fluid.interface import interface_points
+from meshes import MeshSpec
+
+
+@dataclass(frozen=True)
+class Case:
+    """Column and tank.
+
+    Attributes:
+        a: column width, m (height 2a). tank_length: in units of a, >= 5.
+        tank_height: in units of a, > 2. cells_per_a: cells across the column width.
+        t_end: end time in units of sqrt(a / g). cfl: target Courant number.
+    """
+
+    a: float = 0.05
+    tank_length: float = 5.0
+    tank_height: float = 3.0
+    cells_per_a: int = 16
+    t_end: float = 3.0
+    cfl: float = 0.4
+
+    def __post_init__(self):
+        if not self.a > 0:
+            raise ValueError(f"a: must be > 0 m (got {self.a!r})")
+        if not self.tank_length >= 5:
+            raise ValueError(
+                f"tank_length: must be >= 5 (column widths) (got {self.tank_length!r})"
+            )
+        if not self.tank_height > 2:
+            raise ValueError(f"tank_height: must be > 2 (column widths) (got {self.tank_height!r})")
+        if not self.cells_per_a >= 4:
+            raise ValueError(f"cells_per_a: must be >= 4 (got {self.cells_per_a!r})")
+        for name in ("t_end", "cfl"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be > 0 (got {getattr(self, name)!r})")
+
+
+G = 9.81
+
+
+def build_scene(case: Case, quick: bool) -> Scene:
+    a = case.a
+    n = 6 if quick else case.cells_per_a
+    fluid = FluidConfig(
+        phases=(Phase("water", 1000.0, 1e-3), Phase("air", 1.2, 1.8e-5)),
+        initial_concentration=f"where((x <= {a}) & (y <= {2 * a}), 1.0, 0.0)",
+        gravity=(0.0, -G),
+        boundaries={
+            name: BoundaryCondition("free_slip") for name in ("bottom", "top", "left", "right")
+        },
+        time=TimeScheme(adaptive=True, cfl_target=case.cfl),
+    )
+    t_end = (0.6 if quick else case.t_end) * math.sqrt(a / G)
+    h = a / n
+    return Scene(
+        name="dam_break",
+        dim=2,
+        gravity=(0.0, -G),
+        case=case,
+        mesh=MeshSpec(dim=2, size=(case.tank_length * a, case.tank_height * a), cell_size=h),
+        fluid=fluid,
+        time=TimeConfig(dt=case.cfl * h / math.sqrt(2 * G * 2 * a), t_end=t_end),
+        output=OutputConfig(history_every=1, fields_every=0 if quick else 20, grains=False),
+    )
+
+
+class FrontAndHeight(Diagnostic):
+    """The water front Z and the wall height H (non-dimensional, with their non-dimensional
+    times), the water volume's drift and the range of a. Collective."""
+
+    name = "front_and_height"
+
+    def start(self, sim, run) -> None:
+        self.a, self.h = sim.scene.case.a, sim.scene.mesh.cell_size
+        self.water0 = sim.fluid.integral_aphi()
+        self.front, self.height = [], []
+        self.extremes, self.drift = [1.0, 0.0], 0.0
+        self._record(sim)
+
+    def _record(self, sim) -> None:
+        a, h = self.a, self.h
+        points = interface_points(sim.fluid.a)
+        x_front = float(points[:, 0].max())
+        at_wall = points[points[:, 0] <= 0.5 * h]
+        wall_height = float(at_wall[:, 1].max()) if len(at_wall) else float("nan")
+        self.front.append([sim.t * math.sqrt(2 * G / a), x_front / a])
+        self.height.append([sim.t * math.sqrt(G / a), wall_height / (2 * a)])
+
+    def after_step(self, sim, stats) -> None:
+        fluid = sim.fluid
+        lo, hi = fluid.concentration_range()
+        self.extremes = [min(self.extremes[0], lo), max(self.extremes[1], hi)]
+        self.drift = max(self.drift, abs(fluid.integral_aphi() - self.water0) / self.water0)
+        self._record(sim)
+        self.row = {
+            "dt": stats.dt, "front": self.front[-1][1], "column_height": self.height[-1][1],
+            "a_min": lo, "a_max": hi, "newton_its": stats.fluid.newton_its,
+            "failures": stats.fluid.failures,
+        }  # fmt: skip
+
+    def values(self, sim) -> dict[str, float]:
+        return self.row
+
+    def summary(self, sim) -> dict:
+        return {"front": self.front, "column_height": self.height, "a_extremes": self.extremes,
+                "water_drift": self.drift}  # fmt: skip
+
+
+def simulate(scene: Scene, run) -> dict:
+    """Step the fluids with the CFL-limited step to ``t_end``; returns the summary."""
+    sim = CoupledSimulation(scene, run.comm)
+
+    def cfl_step(sim):
+        return sim.fluid.suggest_dt(scene.time.dt)
+
+    result = sim.run(run, diagnostics=[FrontAndHeight()], step_size=cfl_step)
+    keys = ("front", "column_height", "a_extremes", "water_drift", "steps")
+    return {k: result[k] for k in keys}

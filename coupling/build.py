@@ -173,7 +173,7 @@ def drag_parameters(config, phases) -> DragParameters:
         rho2=second.density,
         mu1=phases[0].viscosity,
         mu2=second.viscosity,
-        clamp_width=config.clamp_width,
+        clamp_width=config.drag_clamp_width,
         voidage_2d=config.drag_voidage_2d,
     )
 

@@ -6,6 +6,7 @@ from typing import Literal
 import numpy as np
 
 from coupling.drag import DRAG_LAWS, VOIDAGES_2D
+from fluid.validation import check
 
 DragLaw = Literal["di_felice", "schiller_naumann", "stokes", "ergun_wen_yu", "ergun"]
 
@@ -30,7 +31,9 @@ class CouplingConfig:
             stable while dt K / rho_f < 1).
         two_way: the fluid feels the grains (porosity, drag, load); False: one-way coupling,
             the fluid sees phi = 1 and no grain force (verification).
-        clamp_width: width of the smooth clamp of the concentration in the drag's mixture laws.
+        drag_clamp_width: width w, in (0, 0.5], of the cubic clamp of the concentration a to
+            [0, 1] in the drag's mixture density and viscosity (a kept on [w, 1 - w]); the
+            fluid's own mixture laws use another clamp (``fluid.FluidConfig.clamp_width``).
         remove_outside: remove grains found in no cell (left through an open boundary); False:
             an error.
         exact_exchange: with an implicit drag, carry the difference between the drag the fluid
@@ -67,7 +70,7 @@ class CouplingConfig:
     hele_shaw_gap: float | None = None
     implicit_drag: bool = True
     two_way: bool = True
-    clamp_width: float = 0.01
+    drag_clamp_width: float = 0.01
     remove_outside: bool = True
     exact_exchange: bool = True
     porosity_relaxation: float = 1.0
@@ -79,38 +82,22 @@ class CouplingConfig:
     self_disturbance_width: float | None = None
 
     def __post_init__(self):
-        if not isinstance(self.undisturbed_velocity, bool):
-            raise ValueError(
-                f"undisturbed_velocity: must be true or false (got {self.undisturbed_velocity!r})"
-            )
         width = self.self_disturbance_width
-        if width is not None and not (
-            isinstance(width, int | float) and np.isfinite(width) and width > 0
-        ):
-            raise ValueError(f"self_disturbance_width: must be > 0 or None (got {width!r})")
-        if self.drag_voidage_2d not in VOIDAGES_2D:
-            raise ValueError(
-                f"drag_voidage_2d: must be one of {sorted(VOIDAGES_2D)} "
-                f"(got {self.drag_voidage_2d!r})"
-            )
-        if self.drag_law not in DRAG_LAWS:
-            raise ValueError(
-                f"drag_law: must be one of {sorted(DRAG_LAWS)} (got {self.drag_law!r})"
-            )
-        if not (0.01 <= self.porosity_floor < 1.0):
-            raise ValueError(f"porosity_floor: must be in [0.01, 1) (got {self.porosity_floor!r})")
-        if not isinstance(self.porosity_redistribution, bool):
-            raise ValueError(
-                f"porosity_redistribution: must be true or false "
-                f"(got {self.porosity_redistribution!r})"
-            )
-        if self.hele_shaw_gap is not None and not self.hele_shaw_gap > 0:
-            raise ValueError(f"hele_shaw_gap: must be > 0 m or None (got {self.hele_shaw_gap!r})")
-        if not (0.0 < self.porosity_relaxation <= 1.0):
-            raise ValueError(
-                f"porosity_relaxation: must be in (0, 1] (got {self.porosity_relaxation!r})"
-            )
-        if not (0.0 < self.debt_delivery <= 1.0):
-            raise ValueError(f"debt_delivery: must be in (0, 1] (got {self.debt_delivery!r})")
-        if not (0.0 < self.clamp_width <= 0.5):
-            raise ValueError(f"clamp_width: must be in (0, 0.5] (got {self.clamp_width!r})")
+        for name in ("porosity_redistribution", "implicit_drag", "two_way", "remove_outside",
+                     "exact_exchange", "dense_relaxation", "grain_response",
+                     "undisturbed_velocity"):  # fmt: skip
+            check(name, isinstance(getattr(self, name), bool), "true or false", getattr(self, name))
+        check("drag_law", self.drag_law in DRAG_LAWS, f"one of {sorted(DRAG_LAWS)}", self.drag_law)
+        check("drag_voidage_2d", self.drag_voidage_2d in VOIDAGES_2D,
+              f"one of {sorted(VOIDAGES_2D)}", self.drag_voidage_2d)  # fmt: skip
+        check("porosity_floor", 0.01 <= self.porosity_floor < 1.0, "in [0.01, 1)",
+              self.porosity_floor)  # fmt: skip
+        gap = self.hele_shaw_gap
+        check("hele_shaw_gap", gap is None or gap > 0, "> 0 m or None", gap)
+        check("porosity_relaxation", 0.0 < self.porosity_relaxation <= 1.0, "in (0, 1]",
+              self.porosity_relaxation)  # fmt: skip
+        check("debt_delivery", 0.0 < self.debt_delivery <= 1.0, "in (0, 1]", self.debt_delivery)
+        check("drag_clamp_width", 0.0 < self.drag_clamp_width <= 0.5, "in (0, 0.5]",
+              self.drag_clamp_width)  # fmt: skip
+        ok = width is None or (isinstance(width, int | float) and np.isfinite(width) and width > 0)
+        check("self_disturbance_width", ok, "> 0 or None", width)

@@ -306,7 +306,7 @@ class CoupledSimulation:
                     received - pressure_force, np.linalg.norm(at_new.u - st.v, axis=1), c,
                     K_fluid if implicit else np.zeros(st.n), at_new.a,
                 )  # fmt: skip
-            removed = removal.relocate(self)
+            removed = removal.relocate(self, self.t + dt)
         return CoupledStepStats(
             t=self.t + dt, fluid=fluid_stats, grains=grain_stats, removed=removed,
             fluid_force=fluid_force, grain_force=grain_force,

@@ -12,15 +12,15 @@ from coupling.events import GrainsLeftMesh
 log = logging.getLogger("sparge")
 
 
-def relocate(sim) -> int:
-    """Locate ``sim``'s grains at their new centres; remove those found in no cell. Returns
-    how many were removed."""
+def relocate(sim, t: float) -> int:
+    """Locate ``sim``'s grains at their new centres, reached at time ``t`` (s); remove those
+    found in no cell. Returns how many were removed."""
     location = sim.locator.locate(sim.state.x)
     if location.outside.size == 0:
         sim.location = location
         return 0
     if not sim.config.remove_outside:
-        raise GrainsLeftMesh(str(outside_error(location, sim.state.x, sim.t)))
+        raise GrainsLeftMesh(str(outside_error(location, sim.state.x, t)))
     keep = np.ones(sim.state.n, dtype=bool)
     keep[location.outside] = False
     through_walls = int(np.count_nonzero(~beyond_open_side(sim.scene, sim.state.x[~keep])))
@@ -29,13 +29,13 @@ def relocate(sim) -> int:
     removed = int((~keep).sum())
     sim.removed_total += removed
     sim.removed_through_walls += through_walls
-    log.info("%d grain(s) left the domain at t = %.6g s (%d so far)", removed, sim.t,
+    log.info("%d grain(s) left the domain at t = %.6g s (%d so far)", removed, t,
              sim.removed_total)  # fmt: skip
     if through_walls:
         log.warning(
             "%d grain(s) crossed a wall at t = %.6g s (%d so far): contacts too stiff or "
             "too fast for the grain step (fewer than grains_substeps?)",
-            through_walls, sim.t, sim.removed_through_walls,
+            through_walls, t, sim.removed_through_walls,
         )  # fmt: skip
     return removed
 

@@ -75,7 +75,7 @@ class OutputConfig:
         history_every: steps between rows of history.csv (>= 1).
         fields_every: steps between field/grain snapshots for ParaView (0: only the last).
         png_times: times (s) of the PNG snapshots; the final state is always drawn.
-        fields: write fluid fields (VTX, .bp folders) for ParaView.
+        fields: write the fluid fields (XDMF + HDF5, ``fields.xdmf``) for ParaView.
         grains: write grains (HDF5 + XDMF) for ParaView.
         checkpoint_every: steps between checkpoints (0: none).
     """

@@ -15,10 +15,7 @@ from fluid.config import (  # noqa: E402
     SolverConfig,
     Stabilisation,
     TimeScheme,
-    free_slip,
     inlet,
-    no_slip,
-    outlet,
 )
 from fluid.solver import FluidSolver, FluidSolverError, StepStats  # noqa: E402
 
@@ -32,8 +29,5 @@ __all__ = [
     "Stabilisation",
     "StepStats",
     "TimeScheme",
-    "free_slip",
     "inlet",
-    "no_slip",
-    "outlet",
 ]

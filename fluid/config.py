@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from fluid.expression import check_expression
+from fluid.validation import hash_fields
 
 BoundaryKind = Literal["no_slip", "free_slip", "symmetry", "inlet", "outlet", "velocity"]
 
@@ -102,20 +103,9 @@ class BoundaryCondition:
         return rate / self.depth
 
 
-def no_slip() -> BoundaryCondition:
-    return BoundaryCondition(kind="no_slip")
-
-
-def free_slip() -> BoundaryCondition:
-    return BoundaryCondition(kind="free_slip")
-
-
 def inlet(flow_rate: float, phase: str = "", unit: str = "m3/s", depth: float = 1.0):
+    """An inlet boundary of ``flow_rate`` (in ``unit``, per ``depth`` m in 2D) of ``phase``."""
     return BoundaryCondition(kind="inlet", flow_rate=flow_rate, phase=phase, unit=unit, depth=depth)
-
-
-def outlet(pressure: float = 0.0, phase: str = "") -> BoundaryCondition:
-    return BoundaryCondition(kind="outlet", pressure=pressure, phase=phase)
 
 
 @dataclass(frozen=True)
@@ -297,23 +287,7 @@ class SolverConfig:
                     f"are strings (got {key!r}: {value!r})"
                 )
 
-    def __hash__(self):
-        return hash(
-            (
-                self.linear,
-                self.rtol,
-                self.atol,
-                self.max_it,
-                self.ksp_rtol,
-                self.lagged_lu_max_its,
-                self.lagged_lu_ilu,
-                self.lagged_lu_local,
-                self.lagged_lu_local_share,
-                self.reuse_factorisation,
-                self.newton,
-                tuple(sorted(self.petsc_options.items())),
-            )
-        )
+    __hash__ = hash_fields  # petsc_options is a dict
 
 
 @dataclass(frozen=True)
@@ -323,7 +297,9 @@ class FluidConfig:
     Attributes:
         phases: one or two phases; with two, ``a`` is the volume fraction of the first.
         initial_concentration: a(x, y, z) at t = 0 (two phases only), expression string.
-        gravity: m/s^2, one component per dimension; ``()`` means 9.81 m/s^2 along -y.
+        gravity: m/s^2, one component per dimension, for a ``FluidSolver`` used on its own;
+            ``()`` means 9.81 m/s^2 along -y. In a scene leave it empty: the fluid takes the
+            scene's ``gravity`` (the one place a scene sets it).
         beta: mass diffusivity of a, m^2/s, >= 0.
         boundaries: boundary name -> condition; every named boundary of the mesh must have one.
         stabilisation: stabilisation switches.
@@ -384,23 +360,7 @@ class FluidConfig:
         if not (math.isfinite(self.clamp_width) and 0 <= self.clamp_width <= 0.5):
             raise ValueError(f"clamp_width: must be in [0, 0.5] (got {self.clamp_width!r})")
 
-    def __hash__(self):
-        return hash(
-            (
-                self.phases,
-                self.initial_concentration,
-                self.gravity,
-                self.beta,
-                tuple(sorted(self.boundaries.items())),
-                self.stabilisation,
-                self.time,
-                self.solver,
-                self.grain_pressure_force,
-                self.quadrature_degree,
-                self.clamp_width,
-                self.hydrostatic_split,
-            )
-        )
+    __hash__ = hash_fields  # boundaries is a dict
 
     @property
     def two_fluids(self) -> bool:

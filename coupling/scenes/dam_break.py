@@ -60,7 +60,6 @@ def build_scene(case: Case, quick: bool) -> Scene:
     fluid = FluidConfig(
         phases=(Phase("water", 1000.0, 1e-3), Phase("air", 1.2, 1.8e-5)),
         initial_concentration=f"where((x <= {a}) & (y <= {2 * a}), 1.0, 0.0)",
-        gravity=(0.0, -G),
         boundaries={
             name: BoundaryCondition("free_slip") for name in ("bottom", "top", "left", "right")
         },

@@ -61,7 +61,6 @@ def build_scene(case: Case, quick: bool) -> Scene:
     fluid = FluidConfig(
         phases=(Phase("heavy", heavy, mu), Phase("light", case.light_density, mu)),
         initial_concentration=f"0.5*(1 + tanh((y - {2 * d} - {0.1 * d}*cos(2*pi*x/{d}))/{width}))",
-        gravity=(0.0, -g),
         boundaries={
             "bottom": BoundaryCondition("no_slip"),
             "top": BoundaryCondition("no_slip"),

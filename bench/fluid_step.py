@@ -223,6 +223,9 @@ def cavity_profile(args, linear="lagged_lu", newton="converged", repeats=10):
     ``args.steps`` steps (calls per step); ``per_step_s`` is count x time, ``rest_s`` what the
     step's median CPU time leaves (FGMRES orthogonalisation, SNES, Python, and the parts'
     spread)."""
+    import fluid as sparge_fluid  # noqa: F401 (MPI and h5py before dolfinx.fem.petsc)
+
+    # isort: split
     import dolfinx
     import dolfinx.fem.petsc
     import numpy as np
@@ -294,7 +297,7 @@ def cavity_profile(args, linear="lagged_lu", newton="converged", repeats=10):
         "factorisation": _best(refactorise, max(2, repeats // 3)),
         "lu_solve": _best(lambda: ksp.solve(b, y), repeats),
         "matvec": _best(lambda: matrix.mult(b, y), repeats),
-        "cellwise_update": _best(fluid._cellwise.update, repeats),
+        "cellwise_update": _best(fluid.cellwise.update, repeats),
         "bc_application": _best(apply_bcs, repeats),
     }
     # the packing inside the residual and the Jacobian: the solver's own (fluid.packing),

@@ -107,15 +107,15 @@ def sweep_rate(solver, sweeps=20, trials=5):
     """Contact updates per CPU second of plain full Gauss–Seidel sweeps in memory order over
     the solver's last contact list, from zero impulses (so that every solve updates); the
     best of ``trials`` runs of ``sweeps`` sweeps (other processes share the cores)."""
-    ci, cj, dim = solver._ci, solver._cj, solver.dim
-    C0 = solver._C.copy()
+    ci, cj, dim = solver.work.ci, solver.work.cj, solver.dim
+    C0 = solver.work.C.copy()
     C0[:, 6 if dim == 2 else 7 :] = 0.0
     nc = C0.shape[0]
     everything = np.arange(nc)
-    _sweep(solver._B.copy(), C0.copy(), ci, cj, dim, everything, nc)  # load
+    _sweep(solver.work.B.copy(), C0.copy(), ci, cj, dim, everything, nc)  # load
     best = 0.0
     for _ in range(trials):
-        B, C = solver._B.copy(), C0.copy()
+        B, C = solver.work.B.copy(), C0.copy()
         c0 = time.thread_time()
         for _ in range(sweeps):
             _sweep(B, C, ci, cj, dim, everything, nc)

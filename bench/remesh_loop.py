@@ -39,6 +39,7 @@ from remesh import band_area as area_where  # bench/remesh.py: {lo < a < hi}, m^
 
 from coupling.cli import make_scene  # noqa: E402
 from coupling.coupled import CoupledSimulation  # noqa: E402
+from coupling.remeshing import global_cells  # noqa: E402
 from coupling.scenes import air_injection as demo  # noqa: E402
 
 COMM = MPI.COMM_WORLD
@@ -99,7 +100,7 @@ def contour_length(a, level: float = 0.5) -> float:
 
 
 def cells(sim) -> int:
-    return sim._global_cells()
+    return global_cells(sim.domain, sim.comm)
 
 
 def run(name: str, sets: tuple[str, ...], t_end: float, demo) -> dict:

@@ -121,18 +121,17 @@ class Stabilisation:
             concentration SUPG into the mass equation, so that a = 1 is exactly preserved and
             the conservative concentration form stays bounded.
         discontinuity_capturing: YZbeta shock capturing for the concentration.
-        dc_scale: multiplier of the YZbeta viscosity (1 = Tezduyar's value; 2 measured to keep
-            a within [-0.02, 1.02] in the Rayleigh-Taylor and dam-break runs).
+        dc_scale: multiplier of the YZbeta viscosity, > 0 (1 = Tezduyar's value; the default 2
+            keeps a within [-0.02, 1.02] in the Rayleigh-Taylor and dam-break runs,
+            fluid/README.md).
         backflow: convective backflow stabilisation on outlets.
         tau_dt_floor: lower bound, s, of the dt used inside tau_p, tau_s and tau_a (0: none).
             tau ~ dt/2 for tiny dt; a floor keeps PSPG effective (Hsu et al. 2010).
         drag_in_tau: the drag's rate K / (rho phi) joins the rates of tau_p = tau_s
-            (fluid/stabilisation.py). Off by default (the paper's tau). Measured on the gas-
-            fluidised bubbling bed of bench/coupled_step.py (sigma 1-5 times 2/dt in the bed):
-            without it the run blows up at step 64-70, with it it ran 300-320 steps (README); in the
-            air-injection demo's dense liquid bed of 0.3 mm grains (sigma about 20 times 2/dt)
-            it lets a period-2 mode of the bed grow (grains at 2 v_t within 100 steps at rest,
-            tests/test_coupling_loop_stability.py), so it is for gas-fluidised beds.
+            (fluid/stabilisation.py). Off by default (the paper's tau): it keeps gas-fluidised
+            beds whose drag rate exceeds 2/dt stable, but lets a period-2 mode of a dense
+            liquid bed grow (docs/verification.md, "Dense beds";
+            tests/test_coupling_loop_stability.py).
         load_in_residual: the nodal grain load enters the strong residual R_v of the PSPG and
             SUPG terms (and of the consistent concentration flux) as its lumped projection
             f_n / V_n (N/m^3). Without it R_v lacks the grains' force wherever the load is

@@ -642,6 +642,12 @@ class FluidSolver:
         self.load_density.x.scatter_forward()
 
     # ----------------------------------------------------------------- stepping
+    @property
+    def cellwise(self):
+        """The cell-averaged stabilisation parameters (``fluid.stabilisation.CellwiseParameters``;
+        None with ``stabilisation.cellwise = false``)."""
+        return self._cellwise
+
     def step(self, dt: float) -> StepStats:
         """Advance by ``dt`` seconds (with halved sub-steps on failure if ``time.adaptive``).
 

@@ -82,6 +82,16 @@ class CellwiseParameters:
         self.fields = {name: self.values[i] for i, name in enumerate(names)}
         self.names = names
 
+    @property
+    def integrals(self):
+        """The form whose assembly gives the cell integrals of the parameters."""
+        return self._integrals
+
+    @property
+    def packer(self):
+        """Its coefficient packer (``fluid.packing.CoefficientPacker``)."""
+        return self._packer
+
     def column(self, name: str) -> np.ndarray:
         """A view of one parameter's cell values (owned and ghost cells)."""
         return self.values.x.array.reshape(-1, len(self.names))[:, self.names.index(name)]

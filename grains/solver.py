@@ -8,6 +8,7 @@ same bits on every MPI rank.
 import logging
 import time
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -198,6 +199,16 @@ class GrainSolver:
         self._walls_ref = (self.walls.facets.copy(), self.walls.planes[:, 0].copy())
 
     # ------------------------------------------------------------------ step
+    @property
+    def work(self) -> SimpleNamespace:
+        """The step's work arrays, shared with its numba kernels (for kernel-level tests and
+        benchmarks; writing into them changes the next step): ``v_free``, ``w_free`` (free
+        velocities), ``wm``, ``wi`` (inverse masses and inertias), ``xs``, ``rs`` (centres and
+        radii in contact order), ``B`` (bodies), ``C`` (contact table), ``ci``, ``cj`` (contact
+        pairs), ``kind`` (pair kinds), ``gap`` (gaps, m)."""
+        names = ("v_free", "w_free", "wm", "wi", "xs", "rs", "B", "C", "ci", "cj", "kind", "gap")
+        return SimpleNamespace(**{name: getattr(self, f"_{name}") for name in names})
+
     def step(
         self, dt: float, force=None, torque=None, drag_coefficient=None, fluid_velocity=None
     ) -> StepStats:

@@ -6,7 +6,7 @@ the default flow rate: the displaced liquid crosses the bed at Q / W = 1.7 mm/s,
 minimum fluidisation velocity (about 3e-6 m/s), so the bed is lifted and should rise at about
 Q / W. With the fluid's implicit drag locked to the grains' velocity of the step's start
 (``grain_response`` off) the grains' mean vertical velocity alternates in sign every step (the
-gain -(1 - phi) / phi of ``CoupledSimulation._fluid_drag_coefficient``), whatever the porosity
+gain -(1 - phi) / phi of ``coupling.response.GrainResponse``), whatever the porosity
 relaxation (measured: +1.0e-2, -5.3e-3, +1.7e-2, -5.7e-3, ... m/s at omega 0.5, the same pattern
 at 0.1); with the porosity handed over unrelaxed (omega = 1, ``dense_relaxation`` off) it
 alternates and grows to 1.5 m/s within 9 steps. With the defaults the alternation dies out within

@@ -25,8 +25,8 @@ def _cell_tau(drag_in_tau: bool, K: float, phi: float, dt: float = 2e-3) -> np.n
     fluid.dt.value = dt
     fluid.phi_n.x.array[:] = phi
     fluid.drag.x.array[:] = K
-    fluid._cellwise.update()
-    return fluid._cellwise.column("tau_ps").copy()
+    fluid.cellwise.update()
+    return fluid.cellwise.column("tau_ps").copy()
 
 
 @pytest.mark.mpi

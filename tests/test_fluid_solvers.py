@@ -269,8 +269,8 @@ def test_gathered_coefficients_assemble_the_same_tensors_as_dolfinx_packing(two_
             theirs.assemble()
         ours.axpy(-1.0, theirs)
         assert ours.norm() == 0.0 and theirs.norm() > 0
-    cellwise = fluid._cellwise
-    assert cellwise._packer.gathered
-    ours = dolfinx.fem.assemble_vector(cellwise._integrals, coeffs=cellwise._packer.pack())
-    theirs = dolfinx.fem.assemble_vector(cellwise._integrals)
+    cellwise = fluid.cellwise
+    assert cellwise.packer.gathered
+    ours = dolfinx.fem.assemble_vector(cellwise.integrals, coeffs=cellwise.packer.pack())
+    theirs = dolfinx.fem.assemble_vector(cellwise.integrals)
     assert np.array_equal(ours.array, theirs.array) and np.abs(theirs.array).max() > 0

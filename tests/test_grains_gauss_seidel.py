@@ -76,7 +76,7 @@ def unpack(solver):
     """Physical arrays (per body: grains in sorted order then walls) from the packed rows."""
     dim = solver.dim
     st = solver.state
-    B, C = solver._B, solver._C
+    B, C = solver.work.B, solver.work.C
     nb = B.shape[0]
     n = st.n
     r = np.ones(nb)
@@ -100,10 +100,10 @@ def unpack(solver):
             pn, pt, mu = C[k, 7], C[k, 8:11].copy(), C[k, 6]
         contacts.append(
             dict(
-                i=solver._ci[k],
-                j=solver._cj[k],
+                i=solver.work.ci[k],
+                j=solver.work.cj[k],
                 n=nrm.copy(),
-                gap=solver._gap[k],
+                gap=solver.work.gap[k],
                 mu=mu,
                 pn=pn,
                 pt=pt,
@@ -136,35 +136,35 @@ def prepared(dim, seed, friction, dt, n=40):
         e2[:, :ncol],
         e1,
         e2,
-        solver._v_free,
-        solver._w_free,
-        solver._wm,
-        solver._wi,
+        solver.work.v_free,
+        solver.work.w_free,
+        solver.work.wm,
+        solver.work.wi,
     )
     pack_bodies(
         solver.order,
         st.x,
-        solver._v_free,
-        solver._w_free,
+        solver.work.v_free,
+        solver.work.w_free,
         st.r,
-        solver._wm,
-        solver._wi,
+        solver.work.wm,
+        solver.work.wi,
         solver.walls.velocity,
-        solver._xs,
-        solver._B,
+        solver.work.xs,
+        solver.work.B,
     )
     contact_geometry(
-        solver._xs,
-        solver._rs,
-        solver._B,
-        solver._ci,
-        solver._cj,
-        solver._kind,
+        solver.work.xs,
+        solver.work.rs,
+        solver.work.B,
+        solver.work.ci,
+        solver.work.cj,
+        solver.work.kind,
         solver.walls.facets,
         solver.walls.planes,
         dt,
-        solver._C,
-        solver._gap,
+        solver.work.C,
+        solver.work.gap,
     )
     return solver
 
@@ -175,7 +175,7 @@ def prepared(dim, seed, friction, dt, n=40):
 def test_one_sweep_equals_reference(dim, seed, friction):
     dt = 1e-4
     solver = prepared(dim, seed, friction, dt)
-    assert solver._ci.size > 20
+    assert solver.work.ci.size > 20
     v, w, r, inv_m, inv_i, contacts = unpack(solver)
     assert any(c["pn"] > 0 for c in contacts)  # warm start present
     # reference: warm start, then one sweep in memory order
@@ -184,7 +184,9 @@ def test_one_sweep_equals_reference(dim, seed, friction):
         apply_impulse(v, w, r, inv_m, inv_i, c["i"], c["j"], n3, c["pn"] * n3 + c["pt"])
     reference_sweep(v, w, r, inv_m, inv_i, contacts, dt)
     kernel = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
-    sweeps, res, solves, cg = kernel(solver._B, solver._C, solver._ci, solver._cj, 1e-30, 1)
+    sweeps, res, solves, cg = kernel(
+        solver.work.B, solver.work.C, solver.work.ci, solver.work.cj, 1e-30, 1
+    )
     assert sweeps == 1 and solves == len(contacts) and cg == 0
     v2, w2, *_, contacts2 = unpack(solver)
     scale = np.abs(v).max()
@@ -210,14 +212,14 @@ def test_converged_frictionless_equals_reference_fixed_point(dim, relaxation):
     assert len(contacts) > 10
     for c in contacts:  # the reference starts cold
         c["pn"], c["pt"] = 0.0, np.zeros(3)
-    solver._C[:, 6 if dim == 2 else 7 :] = 0.0
+    solver.work.C[:, 6 if dim == 2 else 7 :] = 0.0
     for _ in range(5000):
         before = v.copy()
         reference_sweep(v, w, r, inv_m, inv_i, contacts, dt)
         if np.abs(v - before).max() < 1e-13:
             break
     kernel = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
-    B, C, ci, cj = solver._B, solver._C, solver._ci, solver._cj
+    B, C, ci, cj = solver.work.B, solver.work.C, solver.work.ci, solver.work.cj
     sweeps, res, solves, cg = kernel(B, C, ci, cj, 1e-10, 100000, relaxation)
     assert res < 1e-10
     v2, *_ = unpack(solver)
@@ -258,7 +260,7 @@ def test_relaxed_iteration_stops_at_a_plain_sweep_fixed_point(seed):
     counts = {}
     for relaxation in (1.0, 1.4):
         solver = prepared(2, seed, 0.4, dt)
-        B, C, ci, cj = solver._B, solver._C, solver._ci, solver._cj
+        B, C, ci, cj = solver.work.B, solver.work.C, solver.work.ci, solver.work.cj
         sweeps, res, solves, cg = gauss_seidel_2d(B, C, ci, cj, tol, 100000, relaxation)
         assert res < tol
         assert full_sweep(B, C, ci, cj, 2) < tol

@@ -151,7 +151,7 @@ def test_quadrature_point_tau_is_close_to_the_cell_averages_and_not_equal():
     on this smooth flow the solution moves by a small, measurable amount."""
     cells = _lid_driven()
     points = _lid_driven(stabilisation=Stabilisation(cellwise=False))
-    assert points._cellwise is None and cells._cellwise is not None
+    assert points.cellwise is None and cells.cellwise is not None
     _run(cells)
     stats = _run(points)
     assert all(s.newton_its <= 3 for s in stats)  # measured 2 a step: Newton stays quadratic
@@ -165,8 +165,8 @@ def _tau_columns(stabilisation, dt):
     """tau_ps and tau_a per cell (s) of the lid-driven box with a = 1 at rest, at step ``dt``."""
     fluid = _lid_driven(initial="1", stabilisation=stabilisation)
     fluid.dt.value = dt
-    fluid._cellwise.update()
-    return fluid._cellwise.column("tau_ps").copy(), fluid._cellwise.column("tau_a").copy()
+    fluid.cellwise.update()
+    return fluid.cellwise.column("tau_ps").copy(), fluid.cellwise.column("tau_a").copy()
 
 
 def test_the_tau_dt_floor_replaces_dt_inside_tau():

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from coupling.config_io import SceneError, dumps_toml, from_dict, loads_toml, to_dict
+from fluid.validation import check
 
 #: section name -> "module:class", resolved on first use
 SECTION_TYPES = {
@@ -52,14 +53,10 @@ class TimeConfig:
     grain_substeps: int = 1
 
     def __post_init__(self):
-        if not self.dt > 0:
-            raise ValueError(f"dt: must be > 0 s (got {self.dt!r})")
-        if not self.t_end > 0:
-            raise ValueError(f"t_end: must be > 0 s (got {self.t_end!r})")
-        if self.dt > self.t_end:
-            raise ValueError(f"dt: must be <= t_end = {self.t_end} s (got {self.dt!r})")
-        if self.grain_substeps < 1:
-            raise ValueError(f"grain_substeps: must be >= 1 (got {self.grain_substeps!r})")
+        check("dt", self.dt > 0, "> 0 s", self.dt)
+        check("t_end", self.t_end > 0, "> 0 s", self.t_end)
+        check("dt", self.dt <= self.t_end, f"<= t_end = {self.t_end} s", self.dt)
+        check("grain_substeps", self.grain_substeps >= 1, ">= 1", self.grain_substeps)
 
     @property
     def steps(self) -> int:
@@ -88,16 +85,18 @@ class OutputConfig:
     checkpoint_every: int = 0
 
     def __post_init__(self):
-        if self.history_every < 1:
-            raise ValueError(f"history_every: must be >= 1 step (got {self.history_every!r})")
-        if self.fields_every < 0:
-            raise ValueError(f"fields_every: must be >= 0 steps (got {self.fields_every!r})")
+        check("history_every", self.history_every >= 1, ">= 1 step", self.history_every)
+        check("fields_every", self.fields_every >= 0, ">= 0 steps", self.fields_every)
         if self.checkpoint_every < 0:
             raise ValueError(
                 f"checkpoint_every: must be >= 0 steps (got {self.checkpoint_every!r})"
             )
-        if any(not t >= 0 for t in self.png_times):
-            raise ValueError(f"png_times: must be times >= 0 s (got {self.png_times!r})")
+        check(
+            "png_times",
+            all(t >= 0 for t in self.png_times),
+            "times >= 0 s",
+            self.png_times,
+        )
 
 
 @dataclass(frozen=True)
@@ -133,10 +132,13 @@ class Scene:
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def __post_init__(self):
-        if not self.name or not all(c.isalnum() or c in "_-." for c in self.name):
-            raise ValueError(f"name: must be letters, digits, '_', '-' or '.' (got {self.name!r})")
-        if self.dim not in (2, 3):
-            raise ValueError(f"dim: must be 2 or 3 (got {self.dim!r})")
+        check(
+            "name",
+            bool(self.name) and all(c.isalnum() or c in "_-." for c in self.name),
+            "letters, digits, '_', '-' or '.'",
+            self.name,
+        )
+        check("dim", self.dim in (2, 3), "2 or 3", self.dim)
         if len(self.gravity) != self.dim:
             raise ValueError(
                 f"gravity: must have {self.dim} components for dim = {self.dim} "

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from fluid.expression import check_expression
-from fluid.validation import hash_fields
+from fluid.validation import check, hash_fields
 
 BoundaryKind = Literal["no_slip", "free_slip", "symmetry", "inlet", "outlet", "velocity"]
 
@@ -32,12 +32,16 @@ class Phase:
     viscosity: float = 1e-3
 
     def __post_init__(self):
-        if not self.name:
-            raise ValueError(f"name: must be a non-empty string (got {self.name!r})")
-        if not (math.isfinite(self.density) and self.density > 0):
-            raise ValueError(f"density: must be > 0 kg/m^3 (got {self.density!r})")
-        if not (math.isfinite(self.viscosity) and self.viscosity > 0):
-            raise ValueError(f"viscosity: must be > 0 Pa s (got {self.viscosity!r})")
+        check("name", bool(self.name), "a non-empty string", self.name)
+        check(
+            "density", math.isfinite(self.density) and self.density > 0, "> 0 kg/m^3", self.density
+        )
+        check(
+            "viscosity",
+            math.isfinite(self.viscosity) and self.viscosity > 0,
+            "> 0 Pa s",
+            self.viscosity,
+        )
 
 
 @dataclass(frozen=True)
@@ -78,16 +82,12 @@ class BoundaryCondition:
 
     def __post_init__(self):
         kinds = BoundaryKind.__args__
-        if self.kind not in kinds:
-            raise ValueError(f"kind: must be one of {kinds} (got {self.kind!r})")
-        if self.unit not in ("m3/s", "L/min"):
-            raise ValueError(f"unit: must be 'm3/s' or 'L/min' (got {self.unit!r})")
-        if self.kind == "inlet" and not (math.isfinite(self.flow_rate) and self.flow_rate > 0):
-            raise ValueError(f"flow_rate: must be > 0 for an inlet (got {self.flow_rate!r})")
-        if not (math.isfinite(self.depth) and self.depth > 0):
-            raise ValueError(f"depth: must be > 0 m (got {self.depth!r})")
-        if not math.isfinite(self.pressure):
-            raise ValueError(f"pressure: must be finite, Pa (got {self.pressure!r})")
+        check("kind", self.kind in kinds, f"one of {kinds}", self.kind)
+        check("unit", self.unit in ("m3/s", "L/min"), "'m3/s' or 'L/min'", self.unit)
+        inlet_ok = math.isfinite(self.flow_rate) and self.flow_rate > 0
+        check("flow_rate", self.kind != "inlet" or inlet_ok, "> 0 for an inlet", self.flow_rate)
+        check("depth", math.isfinite(self.depth) and self.depth > 0, "> 0 m", self.depth)
+        check("pressure", math.isfinite(self.pressure), "finite, Pa", self.pressure)
         if self.kind == "velocity":
             if len(self.velocity) not in (2, 3):
                 raise ValueError(
@@ -158,10 +158,15 @@ class Stabilisation:
     cellwise: bool = True
 
     def __post_init__(self):
-        if not (math.isfinite(self.dc_scale) and self.dc_scale >= 0):
-            raise ValueError(f"dc_scale: must be >= 0 (got {self.dc_scale!r})")
-        if not (math.isfinite(self.tau_dt_floor) and self.tau_dt_floor >= 0):
-            raise ValueError(f"tau_dt_floor: must be >= 0 s (got {self.tau_dt_floor!r})")
+        check(
+            "dc_scale", math.isfinite(self.dc_scale) and self.dc_scale >= 0, ">= 0", self.dc_scale
+        )
+        check(
+            "tau_dt_floor",
+            math.isfinite(self.tau_dt_floor) and self.tau_dt_floor >= 0,
+            ">= 0 s",
+            self.tau_dt_floor,
+        )
 
 
 @dataclass(frozen=True)
@@ -187,12 +192,24 @@ class TimeScheme:
     cfl_substeps: bool = False
 
     def __post_init__(self):
-        if self.scheme not in ("backward_euler", "bdf2"):
-            raise ValueError(f"scheme: must be 'backward_euler' or 'bdf2' (got {self.scheme!r})")
-        if not (isinstance(self.max_halvings, int) and self.max_halvings >= 0):
-            raise ValueError(f"max_halvings: must be an integer >= 0 (got {self.max_halvings!r})")
-        if not (math.isfinite(self.cfl_target) and self.cfl_target > 0):
-            raise ValueError(f"cfl_target: must be > 0 (got {self.cfl_target!r})")
+        check(
+            "scheme",
+            self.scheme in ("backward_euler", "bdf2"),
+            "'backward_euler' or 'bdf2'",
+            self.scheme,
+        )
+        check(
+            "max_halvings",
+            isinstance(self.max_halvings, int) and self.max_halvings >= 0,
+            "an integer >= 0",
+            self.max_halvings,
+        )
+        check(
+            "cfl_target",
+            math.isfinite(self.cfl_target) and self.cfl_target > 0,
+            "> 0",
+            self.cfl_target,
+        )
 
 
 @dataclass(frozen=True)
@@ -257,28 +274,41 @@ class SolverConfig:
             raise ValueError(
                 f"linear: must be 'mumps', 'lagged_lu' or 'fieldsplit' (got {self.linear!r})"
             )
-        if self.newton not in ("converged", "single"):
-            raise ValueError(f"newton: must be 'converged' or 'single' (got {self.newton!r})")
+        check(
+            "newton", self.newton in ("converged", "single"), "'converged' or 'single'", self.newton
+        )
         if not (isinstance(self.lagged_lu_max_its, int) and self.lagged_lu_max_its >= 1):
             raise ValueError(
                 f"lagged_lu_max_its: must be an integer >= 1 (got {self.lagged_lu_max_its!r})"
             )
-        if not isinstance(self.lagged_lu_ilu, bool):
-            raise ValueError(f"lagged_lu_ilu: must be True or False (got {self.lagged_lu_ilu!r})")
+        check(
+            "lagged_lu_ilu",
+            isinstance(self.lagged_lu_ilu, bool),
+            "True or False",
+            self.lagged_lu_ilu,
+        )
         local = self.lagged_lu_local
         if local is not None and not (
             isinstance(local, (int, float)) and not isinstance(local, bool) and 0 < local <= 1
         ):
             raise ValueError(f"lagged_lu_local: must be None or in (0, 1] (got {local!r})")
         share = self.lagged_lu_local_share
-        if not (isinstance(share, (int, float)) and not isinstance(share, bool) and 0 < share < 1):
-            raise ValueError(f"lagged_lu_local_share: must be in (0, 1) (got {share!r})")
+        check(
+            "lagged_lu_local_share",
+            isinstance(share, (int, float)) and not isinstance(share, bool) and 0 < share < 1,
+            "in (0, 1)",
+            share,
+        )
         for name in ("rtol", "atol", "ksp_rtol"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 <= value < 1):
                 raise ValueError(f"{name}: must be in [0, 1) (got {value!r})")
-        if not (isinstance(self.max_it, int) and self.max_it >= 1):
-            raise ValueError(f"max_it: must be an integer >= 1 (got {self.max_it!r})")
+        check(
+            "max_it",
+            isinstance(self.max_it, int) and self.max_it >= 1,
+            "an integer >= 1",
+            self.max_it,
+        )
         for key, value in self.petsc_options.items():
             if not isinstance(key, str) or key.startswith("-") or not isinstance(value, str):
                 raise ValueError(
@@ -338,8 +368,7 @@ class FluidConfig:
             raise ValueError(
                 f"gravity: must be () or 2 or 3 finite components (got {self.gravity!r})"
             )
-        if not (math.isfinite(self.beta) and self.beta >= 0):
-            raise ValueError(f"beta: must be >= 0 m^2/s (got {self.beta!r})")
+        check("beta", math.isfinite(self.beta) and self.beta >= 0, ">= 0 m^2/s", self.beta)
         for name, bc in self.boundaries.items():
             if not isinstance(bc, BoundaryCondition):
                 raise ValueError(f"boundaries: {name!r} must be a BoundaryCondition (got {bc!r})")
@@ -356,8 +385,12 @@ class FluidConfig:
             raise ValueError(
                 f"quadrature_degree: must be an integer in [1, 8] (got {self.quadrature_degree!r})"
             )
-        if not (math.isfinite(self.clamp_width) and 0 <= self.clamp_width <= 0.5):
-            raise ValueError(f"clamp_width: must be in [0, 0.5] (got {self.clamp_width!r})")
+        check(
+            "clamp_width",
+            math.isfinite(self.clamp_width) and 0 <= self.clamp_width <= 0.5,
+            "in [0, 0.5]",
+            self.clamp_width,
+        )
 
     __hash__ = hash_fields  # boundaries is a dict
 

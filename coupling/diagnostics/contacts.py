@@ -5,6 +5,7 @@ import logging
 import numpy as np
 
 from coupling.diagnostics.base import Diagnostic
+from fluid.validation import check
 
 log = logging.getLogger("sparge")
 
@@ -26,8 +27,12 @@ class ContactConvergence(Diagnostic):
     name = "contacts"
 
     def __init__(self, every: int | None = None):
-        if every is not None and not (isinstance(every, int) and every >= 1):
-            raise ValueError(f"every: must be an integer >= 1 or None (got {every!r})")
+        check(
+            "every",
+            every is None or (isinstance(every, int) and every >= 1),
+            "an integer >= 1 or None",
+            every,
+        )
         self._every = every
         self._reset_interval(0.0)
         self.total_hits = self.total_steps = 0

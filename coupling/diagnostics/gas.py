@@ -14,6 +14,7 @@ has no sampling error.
 import numpy as np
 
 from coupling.diagnostics.base import Diagnostic
+from fluid.validation import check
 
 
 def bed_surface(sim, quantile: float = 0.95) -> float:
@@ -172,8 +173,7 @@ class EmissionPoints(Diagnostic):
     name = "emission_points"
 
     def __init__(self, gas_fraction: float, points: int = 400):
-        if not 0 < gas_fraction < 1:
-            raise ValueError(f"gas_fraction: must be in (0, 1) (got {gas_fraction!r})")
+        check("gas_fraction", 0 < gas_fraction < 1, "in (0, 1)", gas_fraction)
         self.gas_fraction, self.points = gas_fraction, points
         self.crossed = np.zeros(points, dtype=bool)
         self.fluid = None

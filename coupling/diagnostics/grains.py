@@ -3,6 +3,7 @@
 import numpy as np
 
 from coupling.diagnostics.base import Diagnostic
+from fluid.validation import check
 
 PEAKS = ("fluidised_grains", "fluidised_above_inlet", "lifted_grains")
 
@@ -18,8 +19,7 @@ class GrainDisplacement(Diagnostic):
     name = "grain_displacement"
 
     def __init__(self, fluidised_speed: float, diameter: float):
-        if not fluidised_speed > 0:
-            raise ValueError(f"fluidised_speed: must be > 0 m/s (got {fluidised_speed!r})")
+        check("fluidised_speed", fluidised_speed > 0, "> 0 m/s", fluidised_speed)
         self.fluidised_speed, self.diameter = fluidised_speed, diameter
         self.peak = dict.fromkeys(PEAKS, 0)
         self.x0 = self.r0 = None

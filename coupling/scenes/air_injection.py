@@ -56,6 +56,7 @@ from coupling.diagnostics import (
 from coupling.drag import VOIDAGES_2D
 from coupling.scene import OutputConfig, Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase, TimeScheme
+from fluid.validation import check
 from grains.config import (
     ContactConfig,
     GaussSeidelConfig,
@@ -160,8 +161,7 @@ class Case:
     seed: int = 0
 
     def __post_init__(self):
-        if self.preset not in PRESETS:
-            raise ValueError(f"preset: must be one of {sorted(PRESETS)} (got {self.preset!r})")
+        check("preset", self.preset in PRESETS, f"one of {sorted(PRESETS)}", self.preset)
         v = self.values()
         positive = (
             "width", "height", "bed_height", "radius", "grain_density", "liquid_density",
@@ -171,10 +171,8 @@ class Case:
         for name in positive:
             if not (math.isfinite(v[name]) and v[name] > 0):
                 raise ValueError(f"{name}: must be > 0 (got {v[name]!r})")
-        if not v["flow_rate"] > 0:
-            raise ValueError(f"flow_rate: must be > 0 L/min (got {v['flow_rate']!r})")
-        if not 0 <= v["polydispersity"] < 0.5:
-            raise ValueError(f"polydispersity: must be in [0, 0.5) (got {v['polydispersity']!r})")
+        check("flow_rate", v["flow_rate"] > 0, "> 0 L/min", v["flow_rate"])
+        check("polydispersity", 0 <= v["polydispersity"] < 0.5, "in [0, 0.5)", v["polydispersity"])
         if not v["inlet_width"] < v["width"]:
             raise ValueError(
                 f"inlet_width: must be < the cell's width {v['width']!r} m "
@@ -197,18 +195,14 @@ class Case:
                 f"cell_size: cells must be larger than the grains' diameter {2 * r_max!r} m "
                 f"(got {v['cell_size']!r})"
             )
-        if not v["dt"] <= v["t_end"]:
-            raise ValueError(f"dt: must be <= t_end = {v['t_end']!r} s (got {v['dt']!r})")
+        check("dt", v["dt"] <= v["t_end"], f"<= t_end = {v['t_end']!r} s", v["dt"])
         if not self.grain_density > self.liquid_density:
             raise ValueError(
                 f"grain_density: must be > liquid_density (got {self.grain_density!r})"
             )
-        if not self.friction >= 0:
-            raise ValueError(f"friction: must be >= 0 (got {self.friction!r})")
-        if self.substeps < 1:
-            raise ValueError(f"substeps: must be >= 1 (got {self.substeps!r})")
-        if self.snapshots < 1:
-            raise ValueError(f"snapshots: must be >= 1 (got {self.snapshots!r})")
+        check("friction", self.friction >= 0, ">= 0", self.friction)
+        check("substeps", self.substeps >= 1, ">= 1", self.substeps)
+        check("snapshots", self.snapshots >= 1, ">= 1", self.snapshots)
         if v["drag_voidage"] not in VOIDAGES_2D:
             raise ValueError(
                 f"drag_voidage: must be one of {sorted(VOIDAGES_2D)} (got {v['drag_voidage']!r})"

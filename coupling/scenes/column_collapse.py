@@ -15,6 +15,7 @@ import numpy as np
 from coupling.coupled import CoupledSimulation
 from coupling.diagnostics import Diagnostic
 from coupling.scene import OutputConfig, Scene, TimeConfig
+from fluid.validation import check
 from grains import (
     ContactConfig,
     GaussSeidelConfig,
@@ -38,16 +39,16 @@ class Case:
     seed: int = 0
 
     def __post_init__(self):
-        if not self.width > 0:
-            raise ValueError(f"width: must be > 0 m (got {self.width!r})")
-        if not self.aspect_ratio > 0:
-            raise ValueError(f"aspect_ratio: must be > 0 (got {self.aspect_ratio!r})")
-        if not 0 < self.grain_radius < self.width / 4:
-            raise ValueError(f"grain_radius: must be in (0, width/4) m (got {self.grain_radius!r})")
-        if not self.friction >= 0:
-            raise ValueError(f"friction: must be >= 0 (got {self.friction!r})")
-        if not self.density > 0:
-            raise ValueError(f"density: must be > 0 kg/m^3 (got {self.density!r})")
+        check("width", self.width > 0, "> 0 m", self.width)
+        check("aspect_ratio", self.aspect_ratio > 0, "> 0", self.aspect_ratio)
+        check(
+            "grain_radius",
+            0 < self.grain_radius < self.width / 4,
+            "in (0, width/4) m",
+            self.grain_radius,
+        )
+        check("friction", self.friction >= 0, ">= 0", self.friction)
+        check("density", self.density > 0, "> 0 kg/m^3", self.density)
 
 
 def build_scene(case: Case, quick: bool) -> Scene:

@@ -15,6 +15,7 @@ from coupling.diagnostics import Diagnostic
 from coupling.scene import OutputConfig, Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase, TimeScheme
 from fluid.interface import interface_points
+from fluid.validation import check
 from meshes import MeshSpec
 
 
@@ -36,16 +37,13 @@ class Case:
     cfl: float = 0.4
 
     def __post_init__(self):
-        if not self.a > 0:
-            raise ValueError(f"a: must be > 0 m (got {self.a!r})")
+        check("a", self.a > 0, "> 0 m", self.a)
         if not self.tank_length >= 5:
             raise ValueError(
                 f"tank_length: must be >= 5 (column widths) (got {self.tank_length!r})"
             )
-        if not self.tank_height > 2:
-            raise ValueError(f"tank_height: must be > 2 (column widths) (got {self.tank_height!r})")
-        if not self.cells_per_a >= 4:
-            raise ValueError(f"cells_per_a: must be >= 4 (got {self.cells_per_a!r})")
+        check("tank_height", self.tank_height > 2, "> 2 (column widths)", self.tank_height)
+        check("cells_per_a", self.cells_per_a >= 4, ">= 4", self.cells_per_a)
         for name in ("t_end", "cfl"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0 (got {getattr(self, name)!r})")

@@ -22,6 +22,7 @@ from coupling.coupled import CoupledSimulation
 from coupling.diagnostics import Series, StateScalars
 from coupling.scene import OutputConfig, Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase, TimeScheme
+from fluid.validation import check
 from grains.config import GaussSeidelConfig, GenerationConfig, GrainsConfig, Material
 
 
@@ -59,23 +60,21 @@ class Case:
     seed: int = 0
 
     def __post_init__(self):
-        if self.dim not in (2, 3):
-            raise ValueError(f"dim: must be 2 or 3 (got {self.dim!r})")
+        check("dim", self.dim in (2, 3), "2 or 3", self.dim)
         for name in ("width", "height", "bed_height", "diameter", "ramp_time", "cell_size", "dt"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0 (got {getattr(self, name)!r})")
-        if not self.bed_height < 0.5 * self.height:
-            raise ValueError(f"bed_height: must be < height / 2 (got {self.bed_height!r})")
-        if not 0 <= self.polydispersity < 0.5:
-            raise ValueError(f"polydispersity: must be in [0, 0.5) (got {self.polydispersity!r})")
-        if not self.grain_density > self.fluid_density:
-            raise ValueError(f"grain_density: must be > fluid_density (got {self.grain_density!r})")
-        if not self.settle_time >= 0:
-            raise ValueError(f"settle_time: must be >= 0 s (got {self.settle_time!r})")
-        if not self.max_velocity >= 0:
-            raise ValueError(f"max_velocity: must be >= 0 m/s (got {self.max_velocity!r})")
-        if self.samples < 2:
-            raise ValueError(f"samples: must be >= 2 (got {self.samples!r})")
+        check("bed_height", self.bed_height < 0.5 * self.height, "< height / 2", self.bed_height)
+        check("polydispersity", 0 <= self.polydispersity < 0.5, "in [0, 0.5)", self.polydispersity)
+        check(
+            "grain_density",
+            self.grain_density > self.fluid_density,
+            "> fluid_density",
+            self.grain_density,
+        )
+        check("settle_time", self.settle_time >= 0, ">= 0 s", self.settle_time)
+        check("max_velocity", self.max_velocity >= 0, ">= 0 m/s", self.max_velocity)
+        check("samples", self.samples >= 2, ">= 2", self.samples)
 
     def grain_count(self) -> int:
         """Grains for ``bed_height`` at a packing fraction of 0.6 (0.8 for 2D disks)."""

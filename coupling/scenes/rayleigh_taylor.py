@@ -15,6 +15,7 @@ from coupling.diagnostics import Diagnostic
 from coupling.scene import OutputConfig, Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase
 from fluid.interface import interface_points
+from fluid.validation import check
 from meshes import MeshSpec
 
 
@@ -42,10 +43,8 @@ class Case:
         for name in ("width", "gravity", "light_density", "reynolds", "t_end", "cfl"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0 (got {getattr(self, name)!r})")
-        if not self.density_ratio > 1:
-            raise ValueError(f"density_ratio: must be > 1 (got {self.density_ratio!r})")
-        if not self.cells_across >= 4:
-            raise ValueError(f"cells_across: must be >= 4 (got {self.cells_across!r})")
+        check("density_ratio", self.density_ratio > 1, "> 1", self.density_ratio)
+        check("cells_across", self.cells_across >= 4, ">= 4", self.cells_across)
 
     @property
     def time_unit(self) -> float:

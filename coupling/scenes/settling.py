@@ -28,6 +28,7 @@ from coupling.coupled import CoupledSimulation
 from coupling.diagnostics import Series, StateScalars
 from coupling.scene import OutputConfig, Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase
+from fluid.validation import check
 from grains.config import GrainsConfig, Material
 from grains.state import GrainState
 
@@ -69,33 +70,20 @@ class Case:
     seed: int = 0
 
     def __post_init__(self):
-        checks = {
-            "count": self.count >= 1,
-            "dim": self.dim in (2, 3),
-            "diameter": self.diameter > 0,
-            "grain_density": self.grain_density > self.fluid_density,
-            "fluid_density": self.fluid_density > 0,
-            "fluid_viscosity": self.fluid_viscosity > 0,
-            "solid_fraction": 0 < self.solid_fraction <= 0.4,
-            "width": self.width >= 0,
-            "aspect_ratio": self.aspect_ratio >= 1,
-            "cell_size": self.cell_size > 2 * self.diameter,
-            "dt": self.dt > 0,
-            "duration": self.duration > 0,
-        }
-        allowed = {
-            "grain_density": f"> fluid_density = {self.fluid_density}",
-            "cell_size": f"> 2 diameters = {2 * self.diameter} m",
-            "solid_fraction": "in (0, 0.4]",
-            "dim": "2 or 3",
-            "aspect_ratio": ">= 1",
-            "count": ">= 1",
-            "width": ">= 0 (0: automatic)",
-        }
-        for name, ok in checks.items():
-            if not ok:
-                value = getattr(self, name)
-                raise ValueError(f"{name}: must be {allowed.get(name, '> 0')} (got {value!r})")
+        check("count", self.count >= 1, ">= 1", self.count)
+        check("dim", self.dim in (2, 3), "2 or 3", self.dim)
+        check("diameter", self.diameter > 0, "> 0", self.diameter)
+        check("grain_density", self.grain_density > self.fluid_density,
+              f"> fluid_density = {self.fluid_density}", self.grain_density)  # fmt: skip
+        check("fluid_density", self.fluid_density > 0, "> 0", self.fluid_density)
+        check("fluid_viscosity", self.fluid_viscosity > 0, "> 0", self.fluid_viscosity)
+        check("solid_fraction", 0 < self.solid_fraction <= 0.4, "in (0, 0.4]", self.solid_fraction)
+        check("width", self.width >= 0, ">= 0 (0: automatic)", self.width)
+        check("aspect_ratio", self.aspect_ratio >= 1, ">= 1", self.aspect_ratio)
+        check("cell_size", self.cell_size > 2 * self.diameter,
+              f"> 2 diameters = {2 * self.diameter} m", self.cell_size)  # fmt: skip
+        check("dt", self.dt > 0, "> 0", self.dt)
+        check("duration", self.duration > 0, "> 0", self.duration)
 
     @property
     def box_width(self) -> float:

@@ -146,3 +146,32 @@ def test_sub_steps_follow_the_contact_free_speed():
     fast, at = _fake_sim(speed=2.0, alert=1e-5)
     assert SpeedSubsteps()(fast, dt, 1, at)[0] == MAX_GRAIN_SUBSTEPS
     assert FixedSubsteps()(fast, dt, 3, at) == (3, None)
+
+
+def test_the_coupling_section_reaches_the_drag_law():
+    """``coupling.drag_clamp_width`` and ``coupling.drag_voidage_2d`` are the drag's: the
+    coefficient of a 2D grain at porosity 0.4 falls with the 3D-equivalent voidage (0.51, a
+    looser bed for the law), and a clamp wider than a = 0.05 bends it below a, towards the
+    gas, lowering the coefficient (measured: 0.0097 against 0.0057 kg/(m s) at width 0.2)."""
+    from coupling.build import drag_parameters
+    from coupling.config import CouplingConfig
+    from coupling.drag import drag_coefficients
+    from coupling.sample import FluidAtGrains
+    from fluid import Phase
+
+    phases = (Phase("water", 1000.0, 1e-3), Phase("air", 1.2, 1.8e-5))
+
+    def coefficient(a, **coupling):
+        parameters = drag_parameters(CouplingConfig(**coupling), phases)
+        n = 1
+        at = FluidAtGrains(
+            v=np.zeros((n, 2)), u=np.array([[0.0, 0.01]]), grad_p=np.zeros((n, 2)),
+            a=np.array([a]), phi=np.array([0.4]), found=np.ones(n, bool),
+        )  # fmt: skip
+        return drag_coefficients(parameters, at, diameter=np.array([1e-3]),
+                                 velocity=np.zeros((n, 2)))[0]  # fmt: skip
+
+    area, hoomans = coefficient(1.0), coefficient(1.0, drag_voidage_2d="hoomans")
+    assert hoomans < area  # the 3D-equivalent of 0.4 is looser than 0.4
+    narrow, wide = coefficient(0.05), coefficient(0.05, drag_clamp_width=0.2)
+    assert wide < 0.75 * narrow, (wide, narrow)

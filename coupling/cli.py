@@ -116,13 +116,56 @@ def make_scene(
     return scene_from_dict(data, case_type)
 
 
-def configure_logging(comm: MPI.Comm = MPI.COMM_WORLD) -> None:
-    """INFO on rank 0, warnings only on the others, one format for all."""
-    level = logging.INFO if comm.rank == 0 else logging.WARNING
+class RankFilter(logging.Filter):
+    """Under MPI every rank logs the same collective events: only rank 0's records pass, and on
+    the other ranks those marked rank-local (``log.warning(..., extra={"rank_local": True})``),
+    which carry the rank in their prefix."""
+
+    def __init__(self, rank: int):
+        super().__init__()
+        self.rank = rank
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return self.rank == 0 or getattr(record, "rank_local", False)
+
+
+class RateLimit(logging.Filter):
+    """Lets through the first ``limit`` warnings (and worse) of each message template and
+    counts the rest; ``summarise`` logs one line per template that was cut."""
+
+    def __init__(self, limit: int = 5):
+        super().__init__()
+        self.limit = limit
+        self.counts: dict[tuple, int] = {}
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno < logging.WARNING:
+            return True
+        key = (record.name, record.levelno, str(record.msg))
+        self.counts[key] = self.counts.get(key, 0) + 1
+        return self.counts[key] <= self.limit
+
+    def summarise(self) -> None:
+        for (name, level, msg), count in self.counts.items():
+            if count > self.limit:
+                logging.getLogger(name).log(
+                    level, "%d more message(s) like '%s...' were not shown (%d in all)",
+                    count - self.limit, msg[:60], count,
+                )  # fmt: skip
+
+
+def configure_logging(comm: MPI.Comm = MPI.COMM_WORLD, limit: int = 5) -> RateLimit:
+    """INFO, one copy of each message (rank 0's; rank-local ones with their rank), at most
+    ``limit`` of each warning; returns the rate limit (``RateLimit.summarise`` at the end)."""
     fmt = "%(levelname)s %(name)s: %(message)s"
     if comm.size > 1:
         fmt = f"[rank {comm.rank}] " + fmt
-    logging.basicConfig(level=level, format=fmt, stream=sys.stderr, force=True)
+    logging.basicConfig(level=logging.INFO, format=fmt, stream=sys.stderr, force=True)
+    handler = logging.getLogger().handlers[0]
+    rate = RateLimit(limit)
+    handler.addFilter(RankFilter(comm.rank))
+    handler.addFilter(rate)
+    return rate
 
 
 def demo_main(
@@ -138,10 +181,14 @@ def demo_main(
     Returns the summary (None with ``--print-scene``). A bad scene value ends the program on
     every rank with exit status 2 and one message naming the field, before any work. ``comm``
     (default COMM_WORLD) is the communicator of the run: COMM_SELF runs it serially on each rank.
+    In a notebook ``argv`` defaults to none (the kernel's command line is not the demo's): give
+    the options as ``argv=["--quick", ...]``.
     """
     comm = MPI.COMM_WORLD if comm is None else comm
+    if argv is None and "ipykernel" in sys.modules:  # a notebook: the kernel's own arguments
+        argv = []
     args = parser(description).parse_args(argv)
-    configure_logging(comm)
+    rate = configure_logging(comm)
     try:
         scene = make_scene(
             case_type, build_scene, quick=args.quick, scene_file=args.scene, sets=args.set
@@ -168,6 +215,7 @@ def demo_main(
     summary = run.finish(simulate(scene, run))
     if run.restart_from is not None:
         log.warning("--restart: this demo does not step through CoupledSimulation.run: ignored")
+    rate.summarise()
     if comm.rank == 0:
         print(f"sparge: {scene.name} finished; outputs in {run.out.resolve()}")
     return summary

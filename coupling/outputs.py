@@ -18,6 +18,7 @@ import gc
 import json
 import logging
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -249,12 +250,16 @@ class Run:
                 self.grain_writer.write(t, x, r, **arrays)
 
     def save_png(self, name: str, figure) -> None:
-        """Save a matplotlib figure as NAME.png (rank 0) and close it."""
+        """Save a matplotlib figure as NAME.png (rank 0; in a notebook also shown) and close it."""
         import matplotlib.pyplot as plt
 
         if self.comm.rank == 0:
             figure.savefig(self.out / f"{name}.png", dpi=110, bbox_inches="tight")
             self.png_written.append(f"{name}.png")
+            if "ipykernel" in sys.modules:
+                from IPython.display import display
+
+                display(figure)
         plt.close(figure)
 
     def finish(self, summary: dict) -> dict:

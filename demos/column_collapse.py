@@ -36,9 +36,6 @@ from coupling.scenes.column_collapse import Case, build_scene, simulate
 def plot_spreading(run, case) -> None:
     if run.comm.rank != 0:
         return
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     history = read_history(run.out / "history.csv")

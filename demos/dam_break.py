@@ -31,9 +31,6 @@ from coupling.scenes.dam_break import Case, build_scene, simulate
 
 # %%
 def plot_curves(run, front, height):
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 

@@ -46,9 +46,6 @@ from coupling.scenes.fluidized_bed import Case, build_scene, simulate
 def plot_pressure_drop(run, summary) -> None:
     if run.comm.rank != 0:
         return
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     u, dp = np.array(summary["superficial_velocity"]), np.array(summary["pressure_drop"])

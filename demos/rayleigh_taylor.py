@@ -33,9 +33,6 @@ from coupling.scenes.rayleigh_taylor import Case, build_scene, simulate
 
 # %%
 def plot_tips(run, bubble, spike, case):
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 

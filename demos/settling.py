@@ -57,9 +57,6 @@ from coupling.scenes.settling import Case, build_scene, simulate
 def plot_velocity(run, v_t: float) -> None:
     if run.comm.rank != 0:
         return
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     history = read_history(run.out / "history.csv")

@@ -54,3 +54,25 @@ def test_demo_runs_quick_from_the_command_line(name, tmp_path):
         assert summary["terminal_velocity"] > 0.5 * summary["drag_law_terminal_velocity"]
     if name in ("air_injection", "rayleigh_taylor", "dam_break"):  # conservation checks
         assert "FAILS" not in done.stdout and "holds" in done.stdout, done.stdout[-2000:]
+
+
+def test_a_two_rank_run_logs_each_message_once(tmp_path):
+    """``mpiexec -n 2`` of the quick air injection: no line from rank 1 (every message is
+    collective there), the contact summaries as many as serially."""
+    import shutil
+
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    mpiexec = str(mpiexec) if mpiexec.exists() else shutil.which("mpiexec")
+    if mpiexec is None:
+        pytest.skip("no mpiexec")
+    demo = str(DEMOS / "air_injection.py")
+
+    def stderr(*launcher, out):
+        command = [*launcher, sys.executable, demo, "--quick", "--out", str(tmp_path / out)]
+        done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-3000:]
+        return done.stderr
+
+    serial, parallel = stderr(out="serial"), stderr(mpiexec, "-n", "2", out="parallel")
+    assert "[rank 1]" not in parallel, parallel[-2000:]
+    assert parallel.count("contacts: Gauss-Seidel") == serial.count("contacts: Gauss-Seidel") > 0

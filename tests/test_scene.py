@@ -324,3 +324,46 @@ def test_written_fields_read_back(mpi_tmp_path, comm):
             np.testing.assert_allclose(values[:, 0], x[:, 1] * t, atol=1e-14)
             np.testing.assert_allclose(values[:, 1], -x[:, 0], atol=1e-14)
     assert "fields.h5:/Function/p/0_5" in (mpi_tmp_path / "fields" / "fields.xdmf").read_text()
+
+
+def test_logging_keeps_one_copy_and_cuts_repeated_warnings():
+    """Under MPI only rank 0's records pass (and rank-local ones); the sixth and later
+    warnings of one template are counted and summarised in one line."""
+    import logging
+
+    from coupling.cli import RankFilter, RateLimit
+
+    def record(msg, level=logging.WARNING, **extra):
+        r = logging.LogRecord("sparge", level, __file__, 1, msg, (), None)
+        r.__dict__.update(extra)
+        return r
+
+    assert RankFilter(0).filter(record("a")) and not RankFilter(1).filter(record("a"))
+    assert RankFilter(1).filter(record("a", rank_local=True))
+    rate = RateLimit(limit=5)
+    passed = [rate.filter(record("grains crossed a wall at t = %g s")) for _ in range(8)]
+    assert passed == [True] * 5 + [False] * 3
+    assert all(rate.filter(record("progress", level=logging.INFO)) for _ in range(8))
+    seen = []
+    handler = logging.Handler()
+    handler.emit = seen.append
+    logger = logging.getLogger("sparge")
+    logger.addHandler(handler)
+    try:
+        rate.summarise()
+    finally:
+        logger.removeHandler(handler)
+    assert len(seen) == 1 and "3 more message(s)" in seen[0].getMessage()
+
+
+def test_in_a_notebook_the_kernel_arguments_are_not_the_demos(monkeypatch, tmp_path):
+    """Run from a Jupyter kernel (its own ``-f kernel.json`` on sys.argv), ``demo_main`` with
+    no ``argv`` takes the demo's defaults instead of failing on the kernel's arguments."""
+    import sys
+    import types
+
+    monkeypatch.setitem(sys.modules, "ipykernel", types.ModuleType("ipykernel"))
+    monkeypatch.setattr(sys, "argv", ["ipykernel_launcher.py", "-f", "/tmp/kernel-1.json"])
+    monkeypatch.chdir(tmp_path)
+    summary = demo_main(Case, build_scene, simulate)
+    assert summary["final_time"] > 0 and len(summary["x"]) == Case().count

@@ -358,9 +358,6 @@ def snapshot(run, sim, label: str, bed_top: float) -> None:
     tri, gas = _gather_triangles(sim.fluid)
     if run.comm.rank != 0:
         return
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.collections import EllipseCollection
     from matplotlib.tri import Triangulation

@@ -21,6 +21,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
 from mpi4py import MPI
 
 from coupling.config_io import (
@@ -32,7 +33,8 @@ from coupling.config_io import (
     set_dotted,
     to_dict,
 )
-from coupling.outputs import Run
+from coupling.outputs import Run, read_history
+from coupling.restarts import RestartError, check_restart
 from coupling.scene import Scene, scene_from_dict, scene_to_dict, scene_to_toml
 
 log = logging.getLogger("sparge")
@@ -146,7 +148,7 @@ class RateLimit(logging.Filter):
         return self.counts[key] <= self.limit
 
     def summarise(self) -> None:
-        for (name, level, msg), count in self.counts.items():
+        for (name, level, msg), count in list(self.counts.items()):
             if count > self.limit:
                 logging.getLogger(name).log(
                     level, "%d more message(s) like '%s...' were not shown (%d in all)",
@@ -208,9 +210,20 @@ def demo_main(
                 f"sparge: error: --restart: {str(args.restart)!r} does not exist", file=sys.stderr
             )
         raise SystemExit(2)
-    held = _hold_checkpoint(args.restart, out, comm) if args.restart is not None else None
+    earlier, held = [], None
+    if args.restart is not None:
+        try:
+            metadata = check_restart(args.restart, scene, comm)
+        except RestartError as error:
+            if comm.rank == 0:
+                print(f"sparge: error: {error}", file=sys.stderr)
+            raise SystemExit(2) from None
+        earlier = _earlier_history(args.restart, int(metadata["steps_done"]), comm)
+        held = _hold_checkpoint(args.restart, out, comm)
     run = Run(scene, out, comm)
     run.restart_from = _into_run(held, run) if held is not None else None
+    for row in earlier:  # the stopped run's history up to its checkpoint
+        run.record(int(row.pop("step")), row.pop("t"), **row)
     log.info("scene %s: %s, %d rank(s); outputs in %s", scene.name, _physics(scene), comm.size, out)
     summary = run.finish(simulate(scene, run))
     if run.restart_from is not None:
@@ -219,6 +232,20 @@ def demo_main(
     if comm.rank == 0:
         print(f"sparge: {scene.name} finished; outputs in {run.out.resolve()}")
     return summary
+
+
+def _earlier_history(checkpoint: Path, steps: int, comm: MPI.Comm) -> list[dict]:
+    """The rows up to step ``steps`` of the ``history.csv`` beside ``checkpoint`` (none if it
+    has none). Collective."""
+    rows = None
+    if comm.rank == 0:
+        path = Path(checkpoint).parent / "history.csv"
+        rows = []
+        if path.is_file():
+            history = read_history(path)
+            keep = history["step"] <= steps
+            rows = [{k: float(v[i]) for k, v in history.items()} for i in np.flatnonzero(keep)]
+    return comm.bcast(rows, root=0)
 
 
 def _hold_checkpoint(path: Path, out: Path, comm: MPI.Comm) -> Path:

@@ -32,8 +32,11 @@ def write(sim, path, extra: dict[str, np.ndarray] | None = None):
     from coupling.checkpoint import write_checkpoint
 
     functions, arrays = {}, {}
+    from coupling.scene import scene_to_toml
+
     metadata = {
         "scene": sim.scene.name,
+        "scene_toml": scene_to_toml(sim.scene),
         "dim": sim.dim,
         "parts": parts(sim.scene),
         "t": sim.t,

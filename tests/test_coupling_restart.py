@@ -223,7 +223,8 @@ def test_dry_grains_restart(tmp_path):
 
 def test_demo_command_line_restart(tmp_path):
     """``--restart`` on the demos' command line: the settling demo stopped at step 25 with a
-    checkpoint at step 20, restarted into the same folder, ends where the whole run ends."""
+    checkpoint at step 20, restarted into the same folder, ends where the whole run ends, its
+    history the whole run's."""
     from coupling.cli import demo_main
     from coupling.outputs import read_grains, read_history
     from coupling.scenes import settling as demo
@@ -241,8 +242,12 @@ def test_demo_command_line_restart(tmp_path):
     assert checkpoint.is_file()
     again = main("part", "--restart", str(checkpoint))  # the folder is moved aside: still read
     assert (tmp_path / "part" / "restart.h5").is_file()
-    steps = read_history(tmp_path / "part" / "history.csv")["step"]
-    assert steps[0] == 21 and steps[-1] == 40  # it went on from the checkpoint
+    history = read_history(tmp_path / "part" / "history.csv")
+    # it went on from the checkpoint at step 20, its history continuing the stopped run's rows
+    assert np.array_equal(history["step"], np.arange(1, 41))
+    whole_history = read_history(tmp_path / "whole" / "history.csv")
+    for key, column in whole_history.items():
+        assert np.array_equal(history[key], column), key
     assert again["time"] == whole["time"]
     for key in ("x", "v"):
         assert np.array_equal(again[key], whole[key]), key

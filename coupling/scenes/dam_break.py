@@ -10,6 +10,8 @@ every step.
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from coupling.coupled import CoupledSimulation
 from coupling.diagnostics import Diagnostic
 from coupling.scene import OutputConfig, Scene, TimeConfig
@@ -113,6 +115,19 @@ class FrontAndHeight(Diagnostic):
 
     def values(self, sim) -> dict[str, float]:
         return self.row
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {
+            "front": np.array(self.front),
+            "height": np.array(self.height),
+            "scalars": np.array([self.water0, self.drift, *self.extremes]),
+        }
+
+    def restore(self, arrays) -> None:
+        self.front = np.asarray(arrays["front"]).tolist()
+        self.height = np.asarray(arrays["height"]).tolist()
+        self.water0, self.drift, low, high = (float(v) for v in arrays["scalars"])
+        self.extremes = [low, high]
 
     def summary(self, sim) -> dict:
         return {"front": self.front, "column_height": self.height, "a_extremes": self.extremes,

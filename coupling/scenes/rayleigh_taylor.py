@@ -10,6 +10,8 @@ records the tip positions of the a = 0.5 crossing (y from the bottom) after ever
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from coupling.coupled import CoupledSimulation
 from coupling.diagnostics import Diagnostic
 from coupling.scene import OutputConfig, Scene, TimeConfig
@@ -112,6 +114,19 @@ class Tips(Diagnostic):
 
     def values(self, sim) -> dict[str, float]:
         return self.row
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {
+            "bubble": np.array(self.bubble),
+            "spike": np.array(self.spike),
+            "scalars": np.array([self.volume0, self.drift, *self.extremes]),
+        }
+
+    def restore(self, arrays) -> None:
+        self.bubble = np.asarray(arrays["bubble"]).tolist()
+        self.spike = np.asarray(arrays["spike"]).tolist()
+        self.volume0, self.drift, low, high = (float(v) for v in arrays["scalars"])
+        self.extremes = [low, high]
 
     def summary(self, sim) -> dict:
         return {"bubble_tip": self.bubble, "spike_tip": self.spike, "a_extremes": self.extremes,

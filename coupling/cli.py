@@ -93,7 +93,7 @@ def make_scene(
         data = loads_toml(scene_file.read_text())
         for key, value in pairs:
             set_dotted(data, key, value)
-        return scene_from_dict(data, case_type)
+        return _checked(scene_from_dict(data, case_type))
     case_data = to_dict(case_type())
     for key, value in pairs:
         if key.startswith("case."):
@@ -106,16 +106,30 @@ def make_scene(
     except ValueError as error:
         raise SceneError(str(error)) from error
     others = [(k, v) for k, v in pairs if not k.startswith("case.")]
-    if not others:
-        return scene
-    data = scene_to_dict(scene)
-    for key, value in others:
-        built = get_dotted(data, key)
-        if built is not None and built != value:
-            # the scene records the case as given: say which derived value it no longer follows
-            log.warning("--set %s=%r replaces %r, the value built from the case", key, value, built)
-        set_dotted(data, key, value)
-    return scene_from_dict(data, case_type)
+    if others:
+        data = scene_to_dict(scene)
+        for key, value in others:
+            built = get_dotted(data, key)
+            if built is not None and built != value:
+                # the scene records the case as given: say which derived value it no longer
+                # follows
+                log.warning(
+                    "--set %s=%r replaces %r, the value built from the case", key, value, built
+                )
+            set_dotted(data, key, value)
+        scene = scene_from_dict(data, case_type)
+    return _checked(scene)
+
+
+def _checked(scene: Scene) -> Scene:
+    """The scene, after its case's own checks of the derived scene (``Case.check_scene``)."""
+    check_scene = getattr(scene.case, "check_scene", None)
+    if check_scene is not None:
+        try:
+            check_scene(scene)
+        except ValueError as error:
+            raise SceneError(str(error)) from error
+    return scene
 
 
 class RankFilter(logging.Filter):
@@ -204,6 +218,11 @@ def demo_main(
             print(scene_to_toml(scene), end="")
         return None
     out = args.out or Path("out") / (scene.name + ("-quick" if args.quick else ""))
+    problem = _bad_output_folder(out)
+    if problem:
+        if comm.rank == 0:
+            print(f"sparge: error: --out: {problem}", file=sys.stderr)
+        raise SystemExit(2)
     if args.restart is not None and not args.restart.is_file():
         if comm.rank == 0:
             print(
@@ -232,6 +251,21 @@ def demo_main(
     if comm.rank == 0:
         print(f"sparge: {scene.name} finished; outputs in {run.out.resolve()}")
     return summary
+
+
+#: the project's root: no run may move it (or a folder holding it) aside
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _bad_output_folder(out: Path) -> str:
+    """Why ``out`` cannot be a run folder (a run moves an existing one aside), or ""."""
+    path = Path(out).resolve()
+    if path.exists() and not path.is_dir():
+        return f"{str(out)!r} is a file, not a folder"
+    for name, held in (("the working directory", Path.cwd()), ("the project", PROJECT_ROOT)):
+        if path == held or path in held.parents:
+            return f"{str(out)!r} is {name} or holds it: name a folder for the run's outputs"
+    return ""
 
 
 def _earlier_history(checkpoint: Path, steps: int, comm: MPI.Comm) -> list[dict]:

@@ -141,6 +141,11 @@ class MeshSpec:
             )
         if not (self.cell_size > 0 and math.isfinite(self.cell_size)):
             raise ValueError(f"cell_size: must be > 0 m (got {self.cell_size!r})")
+        if self.cell_size > min(self.size):
+            raise ValueError(
+                f"cell_size: must be <= the box's smallest side {min(self.size)!r} m "
+                f"(got {self.cell_size!r})"
+            )
         self._check_inlets()
         self._check_bands()
         self._check_levels()

@@ -200,6 +200,8 @@ class Case:
             raise ValueError(
                 f"grain_density: must be > liquid_density (got {self.grain_density!r})"
             )
+        check("gas_density", self.gas_density < self.liquid_density,
+              f"< liquid_density = {self.liquid_density!r} kg/m^3", self.gas_density)  # fmt: skip
         check("friction", self.friction >= 0, ">= 0", self.friction)
         check("substeps", self.substeps >= 1, ">= 1", self.substeps)
         check("snapshots", self.snapshots >= 1, ">= 1", self.snapshots)

@@ -38,6 +38,13 @@ class Case:
     t_end: float = 3.0
     cfl: float = 0.4
 
+    def check_scene(self, scene) -> None:
+        """The water column (a x 2a against the left wall) must fit in the scene's tank."""
+        width, height = scene.mesh.size
+        check("mesh.size", width > self.a and height > 2 * self.a,
+              f"a tank larger than the water column {self.a!r} x {2 * self.a!r} m",
+              scene.mesh.size)  # fmt: skip
+
     def __post_init__(self):
         check("a", self.a > 0, "> 0 m", self.a)
         if not self.tank_length >= 5:

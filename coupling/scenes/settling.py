@@ -26,6 +26,7 @@ from coupling.closed_forms import (
 from coupling.config import CouplingConfig
 from coupling.coupled import CoupledSimulation
 from coupling.diagnostics import Series, StateScalars
+from coupling.drag import DRAG_LAWS
 from coupling.scene import OutputConfig, Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase
 from fluid.validation import check
@@ -84,6 +85,9 @@ class Case:
               f"> 2 diameters = {2 * self.diameter} m", self.cell_size)  # fmt: skip
         check("dt", self.dt > 0, "> 0", self.dt)
         check("duration", self.duration > 0, "> 0", self.duration)
+        check("drag_law", self.drag_law in DRAG_LAWS, f"one of {sorted(DRAG_LAWS)}", self.drag_law)
+        check("cell_size", self.cell_size <= 0.5 * self.box_width,
+              f"<= half the box width {0.5 * self.box_width!r} m", self.cell_size)  # fmt: skip
 
     @property
     def box_width(self) -> float:

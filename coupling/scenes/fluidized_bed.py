@@ -226,22 +226,3 @@ def _ramp_rate(scene, t, h=1e-9):
 def _bed_height(sim) -> float:
     tops = sim.state.x[:, 1] + sim.state.r
     return float(np.quantile(tops, 0.95) - sim.scene.mesh.lower[1])
-
-
-def _inflow(scene, t):
-    """The imposed superficial velocity v_y on the bottom at time t, m/s."""
-    from fluid.expression import compile_expression
-
-    f = compile_expression(scene.fluid.boundaries["bottom"].velocity[1], "velocity")
-    return float(f(np.zeros((3, 1)), t)[0])
-
-
-def _ramp_rate(scene, t, h=1e-9):
-    """dU/dt of the inflow at t, m/s^2 (the fluid column's inertia, rho_f H dU/dt, is removed
-    from the pressure drop; it matters only for quick ramps)."""
-    return (_inflow(scene, t) - _inflow(scene, max(t - h, 0.0))) / h if t > h else 0.0
-
-
-def _bed_height(sim) -> float:
-    tops = sim.state.x[:, 1] + sim.state.r
-    return float(np.quantile(tops, 0.95) - sim.scene.mesh.lower[1])

@@ -33,6 +33,7 @@ from coupling.config_io import (
     set_dotted,
     to_dict,
 )
+from coupling.events import RunInterrupted
 from coupling.outputs import Run, read_history
 from coupling.restarts import RestartError, check_restart
 from coupling.scene import Scene, scene_from_dict, scene_to_dict, scene_to_toml
@@ -244,7 +245,17 @@ def demo_main(
     for row in earlier:  # the stopped run's history up to its checkpoint
         run.record(int(row.pop("step")), row.pop("t"), **row)
     log.info("scene %s: %s, %d rank(s); outputs in %s", scene.name, _physics(scene), comm.size, out)
-    summary = run.finish(simulate(scene, run))
+    try:
+        summary = run.finish(simulate(scene, run))
+    except RunInterrupted as stop:
+        run.set_status("interrupted", reason=str(stop), checkpoint=stop.checkpoint)
+        if comm.rank == 0:
+            print(f"sparge: {scene.name} {stop}; go on with --restart {stop.checkpoint}",
+                  file=sys.stderr)  # fmt: skip
+        raise SystemExit(130) from None
+    except Exception as error:
+        run.set_status("failed", reason=f"{type(error).__name__}: {error}")
+        raise
     if run.restart_from is not None:
         log.warning("--restart: this demo does not step through CoupledSimulation.run: ignored")
     rate.summarise()

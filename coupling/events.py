@@ -4,6 +4,8 @@ Configuration errors are ``ValueError``s naming the field, raised before any ste
 what goes wrong while stepping:
 
 - ``fluid.FluidSolverError``: a fluid step that did not converge, even with its retries;
+- ``RunInterrupted``: Ctrl-C or SIGTERM, honoured after the step under way (never a policy's
+  choice: it always ends the run);
 - ``GrainsLeftMesh``: grains found in no cell where they may not leave
   (``coupling.remove_outside = false``);
 - contacts that did not converge are not failures: each step's ``CoupledStepStats`` counts
@@ -14,6 +16,15 @@ what goes wrong while stepping:
 
 class SimulationFailure(RuntimeError):
     """A step that cannot go on (raised on every rank)."""
+
+
+class RunInterrupted(SimulationFailure):
+    """The run was asked to stop (Ctrl-C or SIGTERM, on any rank): it stopped after a whole
+    step, on every rank, with a checkpoint (``checkpoint``, or None without outputs)."""
+
+    def __init__(self, message: str, checkpoint=None):
+        super().__init__(message)
+        self.checkpoint = checkpoint
 
 
 class GrainsLeftMesh(SimulationFailure):

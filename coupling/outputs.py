@@ -18,6 +18,7 @@ import gc
 import json
 import logging
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -226,6 +227,20 @@ class Run:
         self.field_writer = FieldWriter(self.out, comm)
         self._progress: Progress | None = None
         self.png_written: list[str] = []
+        self.set_status("running")
+
+    def set_status(self, state: str, **details) -> None:
+        """Write ``status.json``, atomically (rank 0): ``state`` ("running", "completed",
+        "failed", "interrupted"), the time it was written and ``details`` (a failure's reason,
+        the step and time reached, the checkpoint to go on from). A folder whose status still
+        says "running" after its run ended was killed."""
+        if self.comm.rank != 0:
+            return
+        record = {"state": state, "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        record |= {key: _json_ready(value) for key, value in details.items()}
+        temporary = self.out / "status.json.tmp"
+        temporary.write_text(json.dumps(record, indent=2) + "\n")
+        os.replace(temporary, self.out / "status.json")
 
     def progress(self, t: float, **postfix) -> None:
         """Advance the rank-0 progress bar to simulated time ``t`` (s)."""
@@ -283,6 +298,8 @@ class Run:
             )
             log.info("timings (s, max over ranks):\n%s", table)
             log.info("outputs in %s", self.out.resolve())
+        failure = full.get("failure") or ""
+        self.set_status("failed" if failure else "completed", reason=failure)
         self.comm.barrier()
         return full
 
@@ -298,4 +315,6 @@ def _json_ready(value):
         return value.item()
     if isinstance(value, float) and not math.isfinite(value):
         return None if math.isnan(value) else value
+    if isinstance(value, Path):
+        return str(value)
     return value

@@ -13,10 +13,15 @@ snapshots. A run whose ``run.restart_from`` names a checkpoint (the demos' ``--r
 on from it, its diagnostics too.
 """
 
+import contextlib
 import logging
+import signal
+import threading
+
+from mpi4py import MPI
 
 from coupling.diagnostics import ContactConvergence, StateScalars
-from coupling.events import failures
+from coupling.events import RunInterrupted, failures
 
 log = logging.getLogger("sparge")
 
@@ -70,29 +75,69 @@ def run(sim, run=None, *, diagnostics=None, on_step=None, failure: str = "raise"
             d.restore(stored)
     time = sim.scene.time
     message = ""
-    while not _done(sim, step_size):
-        dt = None if step_size is None else min(step_size(sim), time.t_end - sim.t)
-        try:
-            stats = sim.step(dt)
-        except failures() as error:
-            if failure == "raise":
+    with _stop_requests() as requested:
+        while not _done(sim, step_size):
+            dt = None if step_size is None else min(step_size(sim), time.t_end - sim.t)
+            try:
+                stats = sim.step(dt)
+            except RunInterrupted:
                 raise
-            log.error("%s: stopped at t = %.6g s: %s", sim.scene.name, sim.t, error)
-            message = str(error)
+            except failures() as error:
+                if failure == "raise":
+                    raise
+                log.error("%s: stopped at t = %.6g s: %s", sim.scene.name, sim.t, error)
+                message = str(error)
+                if run is not None:
+                    sim.write_snapshot(run)
+                break
+            for d in diagnostics:
+                d.after_step(sim, stats)
+            if on_step is not None:
+                on_step(sim, stats)
             if run is not None:
-                sim.write_snapshot(run)
-            break
-        for d in diagnostics:
-            d.after_step(sim, stats)
-        if on_step is not None:
-            on_step(sim, stats)
-        if run is not None:
-            _write(sim, run, diagnostics, last=_done(sim, step_size))
+                _write(sim, run, diagnostics, last=_done(sim, step_size))
+            if sim.comm.allreduce(requested[0], op=MPI.LOR):
+                _interrupt(sim, run, diagnostics)
     result = {"steps": sim.steps_done, "t": sim.t, "grains_removed": sim.removed_total}
     result["failure"] = message
     for d in diagnostics:
         result |= d.summary(sim)
     return result
+
+
+@contextlib.contextmanager
+def _stop_requests():
+    """While the loop runs, Ctrl-C and SIGTERM set a flag that the loop reads after each step
+    (a second Ctrl-C stops at once); outside the main thread, no handler."""
+    requested = [False]
+    if threading.current_thread() is not threading.main_thread():
+        yield requested
+        return
+
+    def handler(signum, frame):
+        if requested[0] and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        requested[0] = True
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield requested
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _interrupt(sim, run, diagnostics) -> None:
+    """Stop the run after the step just made: a checkpoint, then ``RunInterrupted``."""
+    path = None
+    if run is not None:
+        extra = {}
+        for d in diagnostics:
+            extra |= {f"{d.name}.{key}": value for key, value in d.state().items()}
+        path = sim.write_checkpoint(run.out / CHECKPOINT_NAME, extra=extra)
+    raise RunInterrupted(
+        f"interrupted at step {sim.steps_done}, t = {sim.t:.6g} s", checkpoint=path
+    )
 
 
 def _done(sim, step_size) -> bool:

@@ -47,6 +47,7 @@ def test_demo_runs_quick_from_the_command_line(name, tmp_path):
     assert "check:" in done.stdout, done.stdout[-2000:]
     for file in ["summary.json", "history.csv", "scene.toml", *files]:
         assert (out / file).is_file(), file
+    assert json.loads((out / "status.json").read_text())["state"] == "completed"
     summary = json.loads((out / "summary.json").read_text())
     for key in keys:
         assert key in summary, key

@@ -154,7 +154,9 @@ class GrainWriter:
             + "\n".join(grids)
             + "</Grid></Domain></Xdmf>\n"
         )
-        self.path.with_suffix(".xdmf").write_text(xml)
+        temporary = self.path.with_suffix(".xdmf.tmp")
+        temporary.write_text(xml)
+        os.replace(temporary, self.path.with_suffix(".xdmf"))
 
 
 def read_grains(path: str | Path) -> list[dict[str, np.ndarray]]:
@@ -174,13 +176,16 @@ def read_grains(path: str | Path) -> list[dict[str, np.ndarray]]:
 class FieldWriter:
     """fields.xdmf/.h5: P1 dolfinx Functions at snapshot times (collective).
 
-    A new mesh (after remeshing) starts a new file ``fields_N.xdmf``.
+    The file is closed after each snapshot (and opened again to append the next), so that a
+    run killed between snapshots leaves every snapshot written readable; a kill during a
+    snapshot's write can still leave the file unreadable (dolfinx's XDMF/HDF5 pair is not
+    written atomically). A new mesh (after remeshing) starts a new file ``fields_N.xdmf``.
     """
 
     def __init__(self, folder: Path, comm: MPI.Comm):
         self.folder = folder
         self.comm = comm
-        self._file = None
+        self._path = None
         self._mesh = None
         self._count = 0
 
@@ -188,20 +193,20 @@ class FieldWriter:
         import dolfinx.io
 
         mesh = functions[0].function_space.mesh
+        mode = "a"
         if mesh is not self._mesh:
-            self.close()
             stem = "fields" if self._count == 0 else f"fields_{self._count}"
-            self._file = dolfinx.io.XDMFFile(self.comm, str(self.folder / f"{stem}.xdmf"), "w")
-            self._file.write_mesh(mesh)
-            self._mesh = mesh
+            self._path = self.folder / f"{stem}.xdmf"
+            self._mesh, mode = mesh, "w"
             self._count += 1
-        for function in functions:
-            self._file.write_function(function, t)
+        with dolfinx.io.XDMFFile(self.comm, str(self._path), mode) as file:
+            if mode == "w":
+                file.write_mesh(mesh)
+            for function in functions:
+                file.write_function(function, t)
 
     def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
+        """Nothing is left open between snapshots."""
 
 
 class Run:

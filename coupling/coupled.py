@@ -123,7 +123,8 @@ class CoupledSimulation:
         return self
 
     def build(self, names) -> None:
-        """Build the named parts (of ``BUILD_STEPS``), each timed as ``initialise/<name>``."""
+        """Build the named parts (of ``BUILD_STEPS``) that the scene has, each timed as
+        ``initialise/<name>`` (locator and porosity only in a coupled scene)."""
         scene = self.scene
         present = {"mesh": scene.mesh, "fluid": scene.fluid, "grains": scene.grains}
         for name in names:
@@ -139,10 +140,9 @@ class CoupledSimulation:
         return self.fluid is not None and self.state is not None
 
     def _build_mesh(self):
-        if self.scene.mesh is not None:
-            from meshes import build_mesh
+        from meshes import build_mesh
 
-            self.domain = build_mesh(self.scene.mesh, self.comm)
+        self.domain = build_mesh(self.scene.mesh, self.comm)
 
     def _build_fluid(self):
         self.fluid = build.fluid_solver(self.scene, self.domain)
@@ -153,15 +153,12 @@ class CoupledSimulation:
         )
 
     def _build_locator(self):
-        if self.coupled:
-            from coupling.locate import GrainLocator
+        from coupling.locate import GrainLocator
 
-            self.locator = GrainLocator(self.domain.mesh)
-            build.check_scales(self.domain.mesh, self.comm, self.state)
+        self.locator = GrainLocator(self.domain.mesh)
+        build.check_scales(self.domain.mesh, self.comm, self.state)
 
     def _build_porosity(self):
-        if not self.coupled:
-            return
         from coupling.porosity import grain_volume
 
         cfg = self.config

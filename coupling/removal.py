@@ -8,6 +8,7 @@ import numpy as np
 
 from coupling.build import beyond_open_side, outside_error
 from coupling.events import GrainsLeftMesh
+from coupling.persistence import GRAIN_FIELDS
 
 log = logging.getLogger("sparge")
 
@@ -47,9 +48,8 @@ def keep_grains(sim, keep: np.ndarray) -> None:
     from grains.state import GrainState
 
     st = sim.state
-    fields = ("x", "v", "omega", "r", "m", "inertia", "material", "fixed", "angle")
     sim.state = GrainState(
-        **{k: None if getattr(st, k) is None else getattr(st, k)[keep].copy() for k in fields}
+        **{k: None if getattr(st, k) is None else getattr(st, k)[keep].copy() for k in GRAIN_FIELDS}
     )
     sim.grain_solver = GrainSolver(
         sim.state, sim.scene.grains, sim.walls, gravity=sim.scene.gravity

@@ -22,6 +22,7 @@ from mpi4py import MPI
 
 from coupling.diagnostics import ContactConvergence, StateScalars
 from coupling.events import RunInterrupted, failures
+from coupling.persistence import prefixed
 
 log = logging.getLogger("sparge")
 
@@ -69,8 +70,7 @@ def run(sim, run=None, *, diagnostics=None, on_step=None, failure: str = "raise"
         sim.initialise()
     for d in diagnostics:
         d.start(sim, run)
-        stored = {k.removeprefix(f"{d.name}."): v for k, v in sim.restored_extra.items()
-                  if k.startswith(f"{d.name}.")}  # fmt: skip
+        stored = prefixed(sim.restored_extra, f"{d.name}.")
         if stored:
             d.restore(stored)
     time = sim.scene.time
@@ -131,10 +131,7 @@ def _interrupt(sim, run, diagnostics) -> None:
     """Stop the run after the step just made: a checkpoint, then ``RunInterrupted``."""
     path = None
     if run is not None:
-        extra = {}
-        for d in diagnostics:
-            extra |= {f"{d.name}.{key}": value for key, value in d.state().items()}
-        path = sim.write_checkpoint(run.out / CHECKPOINT_NAME, extra=extra)
+        path = _checkpoint(sim, run, diagnostics)
     raise RunInterrupted(
         f"interrupted at step {sim.steps_done}, t = {sim.t:.6g} s", checkpoint=path
     )
@@ -162,8 +159,13 @@ def _write(sim, run, diagnostics, last: bool) -> None:
         sim.write_snapshot(run)
     run.progress(sim.t)
     if out.checkpoint_every and k % out.checkpoint_every == 0:
-        extra = {}
-        for d in diagnostics:
-            extra |= {f"{d.name}.{key}": value for key, value in d.state().items()}
         with sim.timer("output"):
-            sim.write_checkpoint(run.out / CHECKPOINT_NAME, extra=extra)
+            _checkpoint(sim, run, diagnostics)
+
+
+def _checkpoint(sim, run, diagnostics):
+    """The run's checkpoint, the diagnostics' states stored under their names; its Path."""
+    extra = {}
+    for d in diagnostics:
+        extra |= {f"{d.name}.{key}": value for key, value in d.state().items()}
+    return sim.write_checkpoint(run.out / CHECKPOINT_NAME, extra=extra)

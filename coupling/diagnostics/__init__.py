@@ -9,7 +9,8 @@ to ``coupling.runner.run`` (``CoupledSimulation.run(run, diagnostics=[...])``).
   concentration's range;
 - ``gas``: ``GasBalance``, ``InvadedRegion``, ``EmissionPoints`` of a gas injected into a bed;
 - ``grains``: ``GrainDisplacement``, displacements, fluidised and lifted grains;
-- ``figures``: ``Figures``, PNG snapshots at given times drawn by a function of the demo's.
+- ``figures``: ``Figures``, PNG snapshots at given times drawn by a function of the demo's;
+- ``interface``: ``InterfaceCurves``, curves read off the a = 0.5 interface of two fluids.
 """
 
 from coupling.diagnostics.base import Diagnostic, Series, StateScalars
@@ -17,6 +18,7 @@ from coupling.diagnostics.contacts import ContactConvergence
 from coupling.diagnostics.figures import Figures
 from coupling.diagnostics.gas import EmissionPoints, GasBalance, InvadedRegion, count_runs
 from coupling.diagnostics.grains import GrainDisplacement
+from coupling.diagnostics.interface import InterfaceCurves
 from coupling.diagnostics.steps import StepCounts
 
 __all__ = [
@@ -26,6 +28,7 @@ __all__ = [
     "Figures",
     "GasBalance",
     "GrainDisplacement",
+    "InterfaceCurves",
     "InvadedRegion",
     "Series",
     "StateScalars",

@@ -10,10 +10,8 @@ every step.
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from coupling.coupled import CoupledSimulation
-from coupling.diagnostics import Diagnostic
+from coupling.diagnostics.interface import InterfaceCurves
 from coupling.scene import OutputConfig, Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase, TimeScheme
 from fluid.interface import interface_points
@@ -86,59 +84,31 @@ def build_scene(case: Case, quick: bool) -> Scene:
     )
 
 
-class FrontAndHeight(Diagnostic):
+class FrontAndHeight(InterfaceCurves):
     """The water front Z and the wall height H (non-dimensional, with their non-dimensional
     times), the water volume's drift and the range of a. Collective."""
 
     name = "front_and_height"
+    CURVES = ("front", "column_height")
+    DRIFT_KEY = "water_drift"
 
-    def start(self, sim, run) -> None:
-        self.a, self.h = sim.scene.case.a, sim.scene.mesh.cell_size
-        self.water0 = sim.fluid.integral_aphi()
-        self.front, self.height = [], []
-        self.extremes, self.drift = [1.0, 0.0], 0.0
-        self._record(sim)
-
-    def _record(self, sim) -> None:
-        a, h = self.a, self.h
+    def points(self, sim) -> dict[str, list[float]]:
+        a, h = sim.scene.case.a, sim.scene.mesh.cell_size
         points = interface_points(sim.fluid.a)
         x_front = float(points[:, 0].max())
         at_wall = points[points[:, 0] <= 0.5 * h]
         wall_height = float(at_wall[:, 1].max()) if len(at_wall) else float("nan")
-        self.front.append([sim.t * math.sqrt(2 * G / a), x_front / a])
-        self.height.append([sim.t * math.sqrt(G / a), wall_height / (2 * a)])
-
-    def after_step(self, sim, stats) -> None:
-        fluid = sim.fluid
-        lo, hi = fluid.concentration_range()
-        self.extremes = [min(self.extremes[0], lo), max(self.extremes[1], hi)]
-        self.drift = max(self.drift, abs(fluid.integral_aphi() - self.water0) / self.water0)
-        self._record(sim)
-        self.row = {
-            "dt": stats.dt, "front": self.front[-1][1], "column_height": self.height[-1][1],
-            "a_min": lo, "a_max": hi, "newton_its": stats.fluid.newton_its,
-            "failures": stats.fluid.failures,
-        }  # fmt: skip
-
-    def values(self, sim) -> dict[str, float]:
-        return self.row
-
-    def state(self) -> dict[str, np.ndarray]:
         return {
-            "front": np.array(self.front),
-            "height": np.array(self.height),
-            "scalars": np.array([self.water0, self.drift, *self.extremes]),
+            "front": [sim.t * math.sqrt(2 * G / a), x_front / a],
+            "column_height": [sim.t * math.sqrt(G / a), wall_height / (2 * a)],
         }
 
-    def restore(self, arrays) -> None:
-        self.front = np.asarray(arrays["front"]).tolist()
-        self.height = np.asarray(arrays["height"]).tolist()
-        self.water0, self.drift, low, high = (float(v) for v in arrays["scalars"])
-        self.extremes = [low, high]
-
-    def summary(self, sim) -> dict:
-        return {"front": self.front, "column_height": self.height, "a_extremes": self.extremes,
-                "water_drift": self.drift}  # fmt: skip
+    def columns(self, sim, stats, lo, hi) -> dict[str, float]:
+        return {
+            "dt": stats.dt, "front": self.curves["front"][-1][1],
+            "column_height": self.curves["column_height"][-1][1], "a_min": lo, "a_max": hi,
+            "newton_its": stats.fluid.newton_its, "failures": stats.fluid.failures,
+        }  # fmt: skip
 
 
 def simulate(scene: Scene, run) -> dict:

@@ -10,10 +10,8 @@ records the tip positions of the a = 0.5 crossing (y from the bottom) after ever
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from coupling.coupled import CoupledSimulation
-from coupling.diagnostics import Diagnostic
+from coupling.diagnostics.interface import InterfaceCurves
 from coupling.scene import OutputConfig, Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase
 from fluid.interface import interface_points
@@ -83,54 +81,24 @@ def build_scene(case: Case, quick: bool) -> Scene:
     )
 
 
-class Tips(Diagnostic):
+class Tips(InterfaceCurves):
     """The bubble tip (highest) and spike tip (lowest) of the a = 0.5 crossing (m, with their
     times, s), the drift of the heavy phase's volume and the range of a. Collective."""
 
     name = "tips"
+    CURVES = ("bubble_tip", "spike_tip")
+    DRIFT_KEY = "heavy_phase_drift"
 
-    def start(self, sim, run) -> None:
-        self.volume0 = sim.fluid.integral_aphi()
-        self.bubble, self.spike = [], []
-        self.extremes, self.drift = [1.0, 0.0], 0.0
-        self._record(sim)
+    def points(self, sim) -> dict[str, list[float]]:
+        y = interface_points(sim.fluid.a)[:, 1]
+        return {"bubble_tip": [sim.t, float(y.max())], "spike_tip": [sim.t, float(y.min())]}
 
-    def _record(self, sim) -> None:
-        points = interface_points(sim.fluid.a)
-        self.bubble.append([sim.t, float(points[:, 1].max())])
-        self.spike.append([sim.t, float(points[:, 1].min())])
-
-    def after_step(self, sim, stats) -> None:
-        fluid = sim.fluid
-        lo, hi = fluid.concentration_range()
-        self.extremes = [min(self.extremes[0], lo), max(self.extremes[1], hi)]
-        self.drift = max(self.drift, abs(fluid.integral_aphi() - self.volume0) / self.volume0)
-        self._record(sim)
-        self.row = {
-            "dt": stats.dt, "bubble_tip": self.bubble[-1][1], "spike_tip": self.spike[-1][1],
-            "a_min": lo, "a_max": hi, "max_speed": fluid.max_speed(),
-            "newton_its": stats.fluid.newton_its,
-        }  # fmt: skip
-
-    def values(self, sim) -> dict[str, float]:
-        return self.row
-
-    def state(self) -> dict[str, np.ndarray]:
+    def columns(self, sim, stats, lo, hi) -> dict[str, float]:
         return {
-            "bubble": np.array(self.bubble),
-            "spike": np.array(self.spike),
-            "scalars": np.array([self.volume0, self.drift, *self.extremes]),
-        }
-
-    def restore(self, arrays) -> None:
-        self.bubble = np.asarray(arrays["bubble"]).tolist()
-        self.spike = np.asarray(arrays["spike"]).tolist()
-        self.volume0, self.drift, low, high = (float(v) for v in arrays["scalars"])
-        self.extremes = [low, high]
-
-    def summary(self, sim) -> dict:
-        return {"bubble_tip": self.bubble, "spike_tip": self.spike, "a_extremes": self.extremes,
-                "heavy_phase_drift": self.drift}  # fmt: skip
+            "dt": stats.dt, "bubble_tip": self.curves["bubble_tip"][-1][1],
+            "spike_tip": self.curves["spike_tip"][-1][1], "a_min": lo, "a_max": hi,
+            "max_speed": sim.fluid.max_speed(), "newton_its": stats.fluid.newton_its,
+        }  # fmt: skip
 
 
 def simulate(scene: Scene, run) -> dict:

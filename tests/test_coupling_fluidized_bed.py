@@ -31,6 +31,12 @@ def test_pressure_drop_rises_then_levels_at_the_bed_weight(mpi_tmp_path):
     slope = drop[:4] / speed[:4]
     assert np.ptp(slope) < 0.1 * slope.mean(), slope
     # ... then it cannot exceed the buoyant weight of the bed by more than a few per cent. Over
-    # 10 deposits the highest drop is 0.982-1.024 W (0.883-0.952 W with the former ramp to
-    # 1.47 mm/s); the first crossing of W (u_mf) is found for 7 of them, so it is not asserted.
+    # 10 deposits the highest drop is 0.975-1.036 W (serial and 2 ranks).
     assert 0.9 * weight < drop.max() < 1.05 * weight, (drop.max(), weight)
+    # The grains' force balance: the fluid carries their buoyant weight at the end of the ramp
+    # (0.985-1.014 over 10 deposits), and the knee of the carried share is well defined (its
+    # standard error 0.8-2.0 % of u_mf) and where the pressure drop's knee is (within 0.1-3.5 %).
+    assert abs(summary["carried_at_end"] - 1) < 0.02, summary["carried_at_end"]
+    u_mf = summary["u_mf"]
+    assert speed[3] < u_mf < speed[-4] and summary["u_mf_std"] < 0.03 * u_mf, summary
+    assert abs(summary["u_mf_pressure_drop"] - u_mf) < 0.05 * u_mf, summary

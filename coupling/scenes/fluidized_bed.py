@@ -9,6 +9,14 @@ deposit is not at rest once immersed (docs/verification.md, "Fluidised bed"). Th
 bottom and top boundaries is their mean value; the bed height is the 95th percentile of the
 grain tops; the bed's porosity for Ergun is its solid volume over width x bed height. The
 samples are taken along the ramp, every ramp steps / samples steps from its start.
+
+The share of the bed's buoyant weight the fluid carries is the grains' force balance: the
+vertical force they receive from the fluid in the step (drag and -V grad p), less the liquid at
+rest's buoyancy, over the buoyant weight. It rises in proportion to U while the contacts hold the
+bed and levels off at 1 once the fluid carries it; ``u_mf`` is the knee of that curve
+(``coupling.fits.knee_fit``: the fixed bed's line meets the plateau), with its standard error;
+``u_mf_pressure_drop`` is the same construction on dP / weight; ``carried_at_end`` is the mean
+share over the last five samples.
 """
 
 from dataclasses import dataclass, replace
@@ -20,6 +28,7 @@ from coupling.closed_forms import ergun_pressure_gradient, grain_volume
 from coupling.config import CouplingConfig
 from coupling.coupled import CoupledSimulation
 from coupling.diagnostics import Series, StateScalars
+from coupling.fits import knee_fit
 from coupling.scene import OutputConfig, Scene, TimeConfig
 from fluid import BoundaryCondition, FluidConfig, Phase, TimeScheme
 from fluid.validation import check
@@ -170,6 +179,7 @@ def simulate(scene: Scene, run) -> dict:
     total = scene.time.steps
     settled = round(case.settle_time / scene.time.dt)  # steps before the ramp starts
     every = max(1, (total - settled) // case.samples)
+    buoyancy = case.fluid_density * solid * g  # N (2D N/m): the liquid at rest's part
     column = case.fluid_density * case.height  # kg/m^2: weight and inertia of the fluid column
 
     def along_ramp(sim):
@@ -182,26 +192,29 @@ def simulate(scene: Scene, run) -> dict:
             for n, f in forms.items()
         }
         drop = p["bottom"] - p["top"] - column * (g + _ramp_rate(scene, sim.t))
-        return {"u": _inflow(scene, sim.t), "drop": drop, "height": _bed_height(sim)}
+        carried = (stats.grain_force[1] - buoyancy) / (weight * area)
+        return {
+            "u": _inflow(scene, sim.t), "drop": drop, "height": _bed_height(sim),
+            "carried": carried,
+        }  # fmt: skip
 
     series = Series("ramp", sample, when=along_ramp)
     sim.run(run, diagnostics=[StateScalars(), series])
     u_arr, dp, heights = series["u"], series["drop"], series["height"].tolist()
-    above = np.flatnonzero(dp >= weight)
-    u_mf = float("nan")
-    if above.size:
-        k = above[0]
-        if k == 0:
-            u_mf = float(u_arr[0])
-        else:
-            f = (weight - dp[k - 1]) / (dp[k] - dp[k - 1])
-            u_mf = float(u_arr[k - 1] + f * (u_arr[k] - u_arr[k - 1]))
+    carried = knee_fit(u_arr, series["carried"])
+    by_drop = knee_fit(u_arr, dp / weight)
     return {
         "superficial_velocity": u_arr.tolist(),
         "pressure_drop": dp.tolist(),
         "bed_height": heights,
         "bed_weight": weight,
-        "u_mf": u_mf,
+        "carried_fraction": series["carried"].tolist(),
+        "u_mf": carried.knee,
+        "u_mf_std": carried.knee_std,
+        "carried_plateau": carried.plateau,
+        "carried_at_end": float(np.mean(series["carried"][-5:])),
+        "u_mf_pressure_drop": by_drop.knee,
+        "u_mf_pressure_drop_std": by_drop.knee_std,
         "u_mf_ergun": ergun_u_mf(case, eps),
         "bed_porosity": eps,
         "grains": int(sim.state.n),

@@ -16,6 +16,7 @@ of the same scene (``output.checkpoint_every``; copied into the new run folder a
 import argparse
 import logging
 import os
+import shlex
 import shutil
 import sys
 from collections.abc import Callable, Sequence
@@ -185,6 +186,10 @@ def configure_logging(comm: MPI.Comm = MPI.COMM_WORLD, limit: int = 5) -> RateLi
     return rate
 
 
+#: environment variable holding a notebook's demo options (``demo_main``)
+NOTEBOOK_ARGS = "SPARGE_ARGS"
+
+
 def demo_main(
     case_type: type,
     build_scene: Callable[[object, bool], Scene],
@@ -198,12 +203,14 @@ def demo_main(
     Returns the summary (None with ``--print-scene``). A bad scene value ends the program on
     every rank with exit status 2 and one message naming the field, before any work. ``comm``
     (default COMM_WORLD) is the communicator of the run: COMM_SELF runs it serially on each rank.
-    In a notebook ``argv`` defaults to none (the kernel's command line is not the demo's): give
-    the options as ``argv=["--quick", ...]``.
+    In a notebook the kernel's command line is not the demo's: ``argv`` defaults to the words
+    of the environment variable ``SPARGE_ARGS`` (none when unset; ``SPARGE_ARGS=--quick
+    jupyter lab`` runs every demo notebook at its quick size), or give the options as
+    ``argv=["--quick", ...]``.
     """
     comm = MPI.COMM_WORLD if comm is None else comm
     if argv is None and "ipykernel" in sys.modules:  # a notebook: the kernel's own arguments
-        argv = []
+        argv = shlex.split(os.environ.get(NOTEBOOK_ARGS, ""))
     args = parser(description).parse_args(argv)
     rate = configure_logging(comm)
     try:

@@ -4,9 +4,11 @@ Files in a run folder:
     scene.toml      the effective scene (every key, defaults included)
     history.csv     one row per output step of named scalar diagnostics (SI units)
     summary.json    named results of the run, with the timing table (s)
-    fields.xdmf/.h5 fluid fields at the snapshot times, for ParaView (XDMF + HDF5)
-    grains.h5/.xdmf grain centres, radii (m), velocities (m/s) per snapshot, for ParaView
-                    (open grains.xdmf, apply the Glyph filter scaled by 'radius')
+    fields.xdmf     fluid fields at the snapshot times, for ParaView: one HDF5 file per
+                    snapshot in fields/ (and one per mesh), written whole before it is listed
+    grains.xdmf     grain centres, radii (m), velocities (m/s) per snapshot, for ParaView
+                    (apply the Glyph filter scaled by 'radius'): one HDF5 file per snapshot
+                    in grains/ (``read_grains``)
     *.png           snapshots
 
 An existing non-empty folder is never written into: it is moved aside first (to
@@ -22,6 +24,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 from mpi4py import MPI
@@ -88,23 +91,45 @@ class History:
 
 
 def read_history(path: str | Path) -> dict[str, np.ndarray]:
-    """history.csv as one float array per column."""
-    with open(path, newline="") as file:
-        rows = list(csv.reader(file))
+    """history.csv as one float array per column (a last row cut short by a kill is left out)."""
+    text = Path(path).read_text()
+    if not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    rows = list(csv.reader(text.splitlines()))
     header, values = rows[0], np.array(rows[1:], dtype=float).reshape(-1, len(rows[0]))
     return {name: values[:, i] for i, name in enumerate(header)}
 
 
-class GrainWriter:
-    """grains.h5 with one group per snapshot and an XDMF wrapper; rank 0 writes.
+def _write_text_atomically(path: Path, text: str) -> None:
+    """Readers, and a run killed at any moment, see the old text or the new, never part."""
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text(text)
+    os.replace(temporary, path)
 
-    Grains are replicated on every rank, so rank 0 holds them all.
+
+def _temporal_xdmf(name: str, grids: list[str]) -> str:
+    return (
+        '<?xml version="1.0"?>\n<Xdmf Version="3.0"><Domain>'
+        f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">\n'
+        + "\n".join(grids)
+        + "\n</Grid></Domain></Xdmf>\n"
+    )
+
+
+class GrainWriter:
+    """grains/NNNNNN.h5, one HDF5 file per snapshot, and grains.xdmf, their temporal collection;
+    rank 0 writes (grains are replicated on every rank, so rank 0 holds them all).
+
+    Each snapshot file is written under a temporary name and renamed when complete, and the
+    XDMF is rewritten (atomically) after it: a run killed at any moment leaves every earlier
+    snapshot readable and listed.
     """
 
-    def __init__(self, path: Path, comm: MPI.Comm):
-        self.path = path
+    def __init__(self, folder: Path, comm: MPI.Comm):
+        self.folder = folder / "grains"
+        self.xdmf = folder / "grains.xdmf"
         self.comm = comm
-        self.snapshots: list[tuple[float, str, int, int, list]] = []
+        self.grids: list[str] = []
 
     def write(self, t: float, x: np.ndarray, r: np.ndarray, **arrays: np.ndarray) -> None:
         """Store grain centres ``x`` (n, dim), radii ``r`` (n,) and named per-grain arrays."""
@@ -114,96 +139,183 @@ class GrainWriter:
 
         x = np.ascontiguousarray(x, dtype=float)
         n, dim = x.shape
-        name = f"snapshot_{len(self.snapshots):06d}"
-        with h5py.File(self.path, "a") as file:
-            group = file.create_group(name)
-            group.attrs["time"] = t
-            group.attrs["time_units"] = "s"
-            group.create_dataset("x", data=x).attrs["units"] = "m"
-            group.create_dataset("radius", data=np.asarray(r, dtype=float)).attrs["units"] = "m"
+        self.folder.mkdir(exist_ok=True)
+        name = f"{len(self.grids):06d}.h5"
+        temporary = self.folder / (name + ".tmp")
+        with h5py.File(temporary, "w") as file:
+            file.attrs["time"] = t
+            file.attrs["time_units"] = "s"
+            file.create_dataset("x", data=x).attrs["units"] = "m"
+            file.create_dataset("radius", data=np.asarray(r, dtype=float)).attrs["units"] = "m"
             for key, value in arrays.items():
-                group.create_dataset(key, data=np.asarray(value))
-        shapes = [(key, np.shape(value)) for key, value in arrays.items()]
-        self.snapshots.append((t, name, n, dim, shapes))
-        self._write_xdmf()
-
-    def _write_xdmf(self) -> None:
-        h5 = self.path.name
-        grids = []
-        for t, name, n, dim, shapes in self.snapshots:
-            attrs = [("radius", "Scalar", (n,))]
-            for key, shape in shapes:
-                kind = "Vector" if len(shape) == 2 and shape[1] in (2, 3) else "Scalar"
-                attrs.append((key, kind, shape))
-            attr_xml = "".join(
-                f'<Attribute Name="{key}" AttributeType="{kind}" Center="Node">'
-                f'<DataItem Dimensions="{" ".join(map(str, shape))}" Format="HDF">'
-                f"{h5}:/{name}/{key}</DataItem></Attribute>"
-                for key, kind, shape in attrs
-            )
-            grids.append(
-                f'<Grid Name="{name}" GridType="Uniform"><Time Value="{t!r}"/>'
-                f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>'
-                f'<Geometry GeometryType="{"XY" if dim == 2 else "XYZ"}">'
-                f'<DataItem Dimensions="{n} {dim}" Format="HDF">{h5}:/{name}/x</DataItem>'
-                f"</Geometry>{attr_xml}</Grid>"
-            )
-        xml = (
-            '<?xml version="1.0"?>\n<Xdmf Version="3.0"><Domain>'
-            '<Grid Name="grains" GridType="Collection" CollectionType="Temporal">'
-            + "\n".join(grids)
-            + "</Grid></Domain></Xdmf>\n"
+                file.create_dataset(key, data=np.asarray(value))
+        os.replace(temporary, self.folder / name)
+        h5 = f"{self.folder.name}/{name}"
+        attributes = [("radius", "Scalar", (n,))]
+        for key, value in arrays.items():
+            shape = np.shape(value)
+            kind = "Vector" if len(shape) == 2 and shape[1] in (2, 3) else "Scalar"
+            attributes.append((key, kind, shape))
+        attribute_xml = "".join(
+            f'<Attribute Name="{key}" AttributeType="{kind}" Center="Node">'
+            f'<DataItem Dimensions="{" ".join(map(str, shape))}" Format="HDF">'
+            f"{h5}:/{key}</DataItem></Attribute>"
+            for key, kind, shape in attributes
         )
-        temporary = self.path.with_suffix(".xdmf.tmp")
-        temporary.write_text(xml)
-        os.replace(temporary, self.path.with_suffix(".xdmf"))
+        self.grids.append(
+            f'<Grid Name="grains" GridType="Uniform"><Time Value="{t!r}"/>'
+            f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>'
+            f'<Geometry GeometryType="{"XY" if dim == 2 else "XYZ"}">'
+            f'<DataItem Dimensions="{n} {dim}" Format="HDF">{h5}:/x</DataItem>'
+            f"</Geometry>{attribute_xml}</Grid>"
+        )
+        _write_text_atomically(self.xdmf, _temporal_xdmf("grains", self.grids))
 
 
 def read_grains(path: str | Path) -> list[dict[str, np.ndarray]]:
-    """Every snapshot of grains.h5: dicts of arrays with their 'time'."""
+    """Every grain snapshot of a run, in time order: dicts of arrays with their 'time'.
+
+    ``path``: the run folder, its ``grains.xdmf`` or its ``grains`` folder (a single
+    ``grains.h5`` with one group per snapshot, as older runs wrote, is read as well).
+    """
     import h5py
 
+    path = Path(path)
+    if path.suffix == ".h5":
+        with h5py.File(path, "r") as file:
+            return [_snapshot(file[name]) for name in sorted(file)]
+    folder = path.parent / "grains" if path.suffix == ".xdmf" else path
+    if (folder / "grains").is_dir():
+        folder = folder / "grains"
     out = []
-    with h5py.File(path, "r") as file:
-        for name in sorted(file):
-            group = file[name]
-            snapshot = {key: group[key][()] for key in group}
-            snapshot["time"] = float(group.attrs["time"])
+    for snapshot in sorted(folder.glob("[0-9]*.h5")):
+        with h5py.File(snapshot, "r") as file:
+            out.append(_snapshot(file))
+    return out
+
+
+def _snapshot(group) -> dict:
+    snapshot = {key: group[key][()] for key in group}
+    snapshot["time"] = float(group.attrs["time"])
+    return snapshot
+
+
+def read_fields(path: str | Path) -> list[dict[str, np.ndarray]]:
+    """Every field snapshot that a run's ``fields.xdmf`` lists, in time order: dicts with the
+    mesh's ``geometry`` (nodes, 3 in 2D as well), ``topology`` (cells, nodes per cell), each
+    function's nodal values by name (P1, in the geometry's node order) and the ``time``.
+
+    ``path``: the run folder or its ``fields.xdmf``.
+    """
+    import h5py
+
+    path = Path(path)
+    xdmf = path / "fields.xdmf" if path.is_dir() else path
+    root = ElementTree.parse(xdmf).getroot()
+    files: dict[str, h5py.File] = {}
+
+    def data(item):
+        name, dataset = item.text.strip().split(":", 1)
+        if name not in files:
+            files[name] = h5py.File(xdmf.parent / name, "r")
+        return files[name][dataset][()]
+
+    out = []
+    try:
+        for grid in root.iter("Grid"):
+            if grid.get("GridType") != "Uniform":
+                continue
+            snapshot = {"time": float(grid.find("Time").get("Value"))}
+            snapshot["topology"] = data(grid.find("Topology/DataItem"))
+            snapshot["geometry"] = data(grid.find("Geometry/DataItem"))
+            for attribute in grid.iter("Attribute"):
+                snapshot[attribute.get("Name")] = data(attribute.find("DataItem"))
             out.append(snapshot)
+    finally:
+        for file in files.values():
+            file.close()
     return out
 
 
 class FieldWriter:
-    """fields.xdmf/.h5: P1 dolfinx Functions at snapshot times (collective).
+    """fields/NNNNNN.h5, one HDF5 file per snapshot of P1 dolfinx Functions, fields/mesh_K.h5,
+    one per mesh, and fields.xdmf, their temporal collection (collective).
 
-    The file is closed after each snapshot (and opened again to append the next), so that a
-    run killed between snapshots leaves every snapshot written readable; a kill during a
-    snapshot's write can still leave the file unreadable (dolfinx's XDMF/HDF5 pair is not
-    written atomically). A new mesh (after remeshing) starts a new file ``fields_N.xdmf``.
+    dolfinx writes each file under a temporary name; once every rank has closed it, rank 0
+    renames it and rewrites fields.xdmf (atomically) to list it: a run killed at any moment
+    leaves every earlier snapshot readable and listed. After remeshing, the later snapshots
+    name the new mesh's file.
     """
 
     def __init__(self, folder: Path, comm: MPI.Comm):
-        self.folder = folder
+        self.folder = folder / "fields"
+        self.xdmf = folder / "fields.xdmf"
         self.comm = comm
-        self._path = None
         self._mesh = None
-        self._count = 0
+        self._mesh_xml = ""
+        self._meshes = self._snapshots = 0
+        self.grids: list[str] = []  # rank 0's
 
     def write(self, t: float, functions) -> None:
+        mesh = functions[0].function_space.mesh
+        if self.comm.rank == 0:
+            self.folder.mkdir(exist_ok=True)
+        self.comm.barrier()
+        if mesh is not self._mesh:
+            name = f"mesh_{self._meshes}"
+            grid = self._write(name, lambda file: file.write_mesh(mesh))
+            if grid is not None:
+                self._mesh_xml = "".join(
+                    ElementTree.tostring(part, encoding="unicode")
+                    for part in grid.find("Domain/Grid")
+                    if part.tag in ("Topology", "Geometry")
+                )
+            self._mesh, self._meshes = mesh, self._meshes + 1
+
+        def write_functions(file):
+            import dolfinx.log
+
+            level = dolfinx.log.get_log_level()
+            dolfinx.log.set_log_level(dolfinx.log.LogLevel.ERROR)  # "no mesh in this file"
+            try:
+                for function in functions:
+                    file.write_function(function, t)
+            finally:
+                dolfinx.log.set_log_level(level)
+
+        grid = self._write(f"{self._snapshots:06d}", write_functions)
+        self._snapshots += 1
+        if grid is not None:
+            attributes = "".join(
+                ElementTree.tostring(a, encoding="unicode") for a in grid.iter("Attribute")
+            )
+            self.grids.append(
+                f'<Grid Name="fields" GridType="Uniform"><Time Value="{t!r}"/>'
+                f"{self._mesh_xml}{attributes}</Grid>"
+            )
+            _write_text_atomically(self.xdmf, _temporal_xdmf("fields", self.grids))
+        self.comm.barrier()
+
+    def _write(self, name: str, content):
+        """Write ``content`` into fields/NAME.h5 (through a temporary XDMF/HDF5 pair, renamed
+        when complete); returns (on rank 0, None elsewhere) the XDMF tree with its data paths
+        relative to the run folder."""
         import dolfinx.io
 
-        mesh = functions[0].function_space.mesh
-        mode = "a"
-        if mesh is not self._mesh:
-            stem = "fields" if self._count == 0 else f"fields_{self._count}"
-            self._path = self.folder / f"{stem}.xdmf"
-            self._mesh, mode = mesh, "w"
-            self._count += 1
-        with dolfinx.io.XDMFFile(self.comm, str(self._path), mode) as file:
-            if mode == "w":
-                file.write_mesh(mesh)
-            for function in functions:
-                file.write_function(function, t)
+        temporary = self.folder / f"{name}.tmp.xdmf"
+        with dolfinx.io.XDMFFile(self.comm, str(temporary), "w") as file:
+            content(file)
+        self.comm.barrier()
+        tree = None
+        if self.comm.rank == 0:
+            tree = ElementTree.parse(temporary).getroot()
+            for item in tree.iter("DataItem"):
+                item.text = item.text.strip().replace(
+                    f"{name}.tmp.h5:", f"{self.folder.name}/{name}.h5:"
+                )
+            os.replace(temporary.with_suffix(".h5"), self.folder / f"{name}.h5")
+            temporary.unlink()
+        return tree
 
     def close(self) -> None:
         """Nothing is left open between snapshots."""
@@ -228,7 +340,7 @@ class Run:
             save_scene(scene, self.out / "scene.toml")
         self.timer = Timers()
         self.history = History(self.out / "history.csv", comm)
-        self.grain_writer = GrainWriter(self.out / "grains.h5", comm)
+        self.grain_writer = GrainWriter(self.out, comm)
         self.field_writer = FieldWriter(self.out, comm)
         self._progress: Progress | None = None
         self.png_written: list[str] = []
@@ -276,10 +388,10 @@ class Run:
         if self.comm.rank == 0:
             figure.savefig(self.out / f"{name}.png", dpi=110, bbox_inches="tight")
             self.png_written.append(f"{name}.png")
-            if "ipykernel" in sys.modules:
-                from IPython.display import display
+            if "ipykernel" in sys.modules:  # the file written, whatever matplotlib's backend
+                from IPython.display import Image, display
 
-                display(figure)
+                display(Image(filename=str(self.out / f"{name}.png")))
         plt.close(figure)
 
     def finish(self, summary: dict) -> dict:

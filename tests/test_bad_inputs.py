@@ -3,6 +3,7 @@ status 2, one ``sparge: error:`` line naming the field, and the output folder un
 and a sample under ``mpiexec -n 2``)."""
 
 import importlib
+from pathlib import Path
 
 import pytest
 from mpi4py import MPI
@@ -178,4 +179,46 @@ def test_a_sample_is_refused_on_every_rank(index, mpi_tmp_path, capsys):
     expected = 1 if MPI.COMM_WORLD.rank == 0 else 0
     assert len(errors) == expected and all(f"{field}:" in e for e in errors), errors
     MPI.COMM_WORLD.barrier()
+    assert _untouched(out)
+
+
+@pytest.fixture(scope="module")
+def settling_checkpoint_on_every_rank(tmp_path_factory):
+    """The quick settling run's checkpoint, written by all ranks into one folder."""
+    comm = MPI.COMM_WORLD
+    folder = Path(comm.bcast(str(tmp_path_factory.mktemp("run")) if comm.rank == 0 else None))
+    module = importlib.import_module("coupling.scenes.settling")
+    argv = ["--quick", "--out", str(folder / "run"), "--set", "output.grains=false",
+            "--set", "output.checkpoint_every=15"]  # fmt: skip
+    demo_main(module.Case, module.build_scene, module.simulate, argv=argv, comm=comm)
+    return folder / "run" / "checkpoint.h5"
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize(("bad", "message"), [
+    ("truncated", "is not a readable checkpoint"),
+    ("case.count=5", "case.count: the checkpoint's scene has 1, this one 5"),
+    ("time.t_end=0.03", "at or past time.t_end"),
+])  # fmt: skip
+def test_a_bad_restart_is_refused_on_every_rank(bad, message, settling_checkpoint_on_every_rank,
+                                                mpi_tmp_path, capsys):  # fmt: skip
+    comm = MPI.COMM_WORLD
+    checkpoint, sets = settling_checkpoint_on_every_rank, []
+    if bad == "truncated":
+        checkpoint = mpi_tmp_path / "bad.h5"
+        if comm.rank == 0:
+            data = settling_checkpoint_on_every_rank.read_bytes()
+            checkpoint.write_bytes(data[: len(data) // 2])
+    else:
+        sets = ["--set", bad]
+    out = mpi_tmp_path / "out"
+    if comm.rank == 0:
+        _user_folder(out)
+    comm.barrier()
+    argv = ["--quick", "--out", str(out), "--set", "output.grains=false", *sets, "--restart",
+            str(checkpoint)]  # fmt: skip
+    errors = _refused("settling", argv, out, comm, capsys)
+    expected = 1 if comm.rank == 0 else 0
+    assert len(errors) == expected and all(message in e for e in errors), errors
+    comm.barrier()
     assert _untouched(out)

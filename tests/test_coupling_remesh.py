@@ -10,7 +10,7 @@ from mpi4py import MPI
 from coupling.cli import make_scene
 from coupling.config_io import SceneError
 from coupling.coupled import CHECKPOINT_NAME, CoupledSimulation
-from coupling.outputs import Run
+from coupling.outputs import Run, read_fields
 from coupling.remeshing import global_cells, remesh_due
 from coupling.scene import TimeConfig
 from coupling.scenes import air_injection
@@ -116,8 +116,11 @@ def test_checkpoint_after_a_remesh_restores_and_goes_on(mpi_tmp_path):
     whole.run(run)  # remeshes before step 3, checkpoint after it
     run.finish({})
     assert whole.remeshes == 1
-    if comm.rank == 0:  # one fields file per mesh
-        assert (run.out / "fields.xdmf").is_file() and (run.out / "fields_1.xdmf").is_file()
+    if comm.rank == 0:  # the snapshots after the remesh name the new mesh's file
+        meshes = [len(snapshot["geometry"]) for snapshot in read_fields(run.out)]
+        text = (run.out / "fields.xdmf").read_text()
+        assert "fields/mesh_0.h5:" in text and "fields/mesh_1.h5:" in text
+        assert meshes[0] != meshes[-1], meshes
     # both go on for 2 steps: the second remeshes again before step 5
     more = first.replace(time=TimeConfig(dt=first.time.dt, t_end=5 * first.time.dt))
     restored = CoupledSimulation(more, comm).restore(run.out / CHECKPOINT_NAME)

@@ -234,7 +234,7 @@ def test_demo_command_line_restart(tmp_path):
     def main(out, *more):
         argv = ["--quick", "--out", str(tmp_path / out), *sets, *more]
         demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv)
-        return read_grains(tmp_path / out / "grains.h5")[-1]
+        return read_grains(tmp_path / out)[-1]
 
     whole = main("whole")  # 40 steps
     main("part", "--set", "time.t_end=0.05")  # 25 steps, checkpoints at 10 and 20

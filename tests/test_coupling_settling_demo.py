@@ -20,7 +20,7 @@ def _run(comm, out, sets):
 
 @pytest.mark.mpi
 def test_settling_demo_serial_and_parallel_agree(mpi_tmp_path):
-    # grains.h5 is not needed to compare the summaries
+    # the grain snapshots are not needed to compare the summaries
     sets = ["case.count=200", "case.solid_fraction=0.02", "output.grains=false"]
     world = _run(MPI.COMM_WORLD, mpi_tmp_path / "world", sets)
     alone = _run(MPI.COMM_SELF, mpi_tmp_path / f"self{MPI.COMM_WORLD.rank}", sets)

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
@@ -37,13 +38,47 @@ EXPECTED = {
 }
 
 
+def _mpiexec():
+    import shutil
+
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    return str(mpiexec) if mpiexec.exists() else shutil.which("mpiexec")
+
+
+_RUNS: dict = {}
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    """quick_run(name, ranks): the quick demo run once per module as a user runs it, ``python
+    demos/NAME.py --quick`` (under ``mpiexec -n ranks``): (its output folder, the finished
+    process)."""
+
+    def run(name, ranks=1):
+        if (name, ranks) not in _RUNS:
+            extra = EXPECTED[name][0]
+            out = tmp_path_factory.mktemp(f"{name}-{ranks}") / name
+            launcher = [] if ranks == 1 else [_mpiexec(), "-n", str(ranks)]
+            command = [*launcher, sys.executable, str(DEMOS / f"{name}.py"), "--quick", "--out",
+                       str(out), *extra]  # fmt: skip
+            done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+            assert done.returncode == 0, done.stderr[-3000:]
+            _RUNS[name, ranks] = (out, done)
+        return _RUNS[name, ranks]
+
+    yield run
+    _RUNS.clear()
+
+
+def _summary(out: Path) -> dict:
+    summary = json.loads((out / "summary.json").read_text())
+    return {key: value for key, value in summary.items() if key not in ("timings", "ranks")}
+
+
 @pytest.mark.parametrize("name", sorted(EXPECTED))
-def test_demo_runs_quick_from_the_command_line(name, tmp_path):
-    extra, files, keys = EXPECTED[name]
-    out = tmp_path / name
-    command = [sys.executable, str(DEMOS / f"{name}.py"), "--quick", "--out", str(out), *extra]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-3000:]
+def test_demo_runs_quick_from_the_command_line(name, quick_run):
+    _, files, keys = EXPECTED[name]
+    out, done = quick_run(name)
     assert "check:" in done.stdout, done.stdout[-2000:]
     for file in ["summary.json", "history.csv", "scene.toml", *files]:
         assert (out / file).is_file(), file
@@ -53,28 +88,16 @@ def test_demo_runs_quick_from_the_command_line(name, tmp_path):
         assert key in summary, key
     if name == "settling":
         assert summary["terminal_velocity"] > 0.5 * summary["drag_law_terminal_velocity"]
-    if name in ("air_injection", "rayleigh_taylor", "dam_break"):  # conservation checks
+    if name in ("air_injection", "rayleigh_taylor", "dam_break", "fluidized_bed"):
         assert "FAILS" not in done.stdout and "holds" in done.stdout, done.stdout[-2000:]
 
 
-def test_a_two_rank_run_logs_each_message_once(tmp_path):
+def test_a_two_rank_run_logs_each_message_once(quick_run):
     """``mpiexec -n 2`` of the quick air injection: no line from rank 1 (every message is
     collective there), the contact summaries as many as serially."""
-    import shutil
-
-    mpiexec = Path(sys.executable).parent / "mpiexec"
-    mpiexec = str(mpiexec) if mpiexec.exists() else shutil.which("mpiexec")
-    if mpiexec is None:
+    if _mpiexec() is None:
         pytest.skip("no mpiexec")
-    demo = str(DEMOS / "air_injection.py")
-
-    def stderr(*launcher, out):
-        command = [*launcher, sys.executable, demo, "--quick", "--out", str(tmp_path / out)]
-        done = subprocess.run(command, capture_output=True, text=True, timeout=600)
-        assert done.returncode == 0, done.stderr[-3000:]
-        return done.stderr
-
-    serial, parallel = stderr(out="serial"), stderr(mpiexec, "-n", "2", out="parallel")
+    serial, parallel = (quick_run("air_injection", ranks)[1].stderr for ranks in (1, 2))
     assert "[rank 1]" not in parallel, parallel[-2000:]
     assert parallel.count("contacts: Gauss-Seidel") == serial.count("contacts: Gauss-Seidel") > 0
 
@@ -168,3 +191,99 @@ def test_a_bad_restart_is_refused_before_any_work(bad, message, settling_checkpo
     assert "sparge: error: --restart: " in error and message in error, error
     assert sorted(p.name for p in out.iterdir()) == ["mine.txt"]
     assert not list(tmp_path.glob("out.previous-*"))
+
+
+#: per demo, the summary entries that may differ between 1 and 2 ranks, as (rtol, atol): a
+#: list's rtol is relative to its largest magnitude. Every other entry agrees to 1e-9 (relative;
+#: the fluid's sums are taken in another order on 2 ranks). "u_mf" agrees within twice the
+#: standard error of the two fits instead.
+RANK_TOLERANCES = {
+    "air_injection": {
+        "gas_escaped": (0, 1e-18),
+        "gas_in_domain": (1e-9, 0),
+        "gas_volume_balance_error": (0, 1e-11),
+        "momentum_defect": (0, 1e-14),
+    },
+    "settling": {},
+    "fluidized_bed": {
+        # over 10 deposits the largest differences are 0.001-0.039 W, 0.001-0.016, 2e-5-0.0023
+        # of the height, 0-0.002 and 0-0.002 (docs/verification.md, "Fluidised bed")
+        "pressure_drop": (0.05, 0),
+        "carried_fraction": (0.03, 0),
+        "bed_height": (0.005, 0),
+        "carried_plateau": (0.01, 0),
+        "carried_at_end": (0.01, 0),
+        "u_mf_std": (0.5, 0),
+        "u_mf_pressure_drop_std": (0.5, 0),
+    },
+    "rayleigh_taylor": {"heavy_phase_drift": (0, 1e-13)},
+    "dam_break": {"water_drift": (0, 1e-13)},
+    "column_collapse": {},
+}
+
+
+def _agree(ours, theirs, rtol, atol) -> bool:
+    if isinstance(theirs, list):
+        a, b = np.ravel(np.array(ours, dtype=float)), np.ravel(np.array(theirs, dtype=float))
+        scale = np.max(np.abs(b), initial=0.0)
+        return a.shape == b.shape and bool(np.all(np.abs(a - b) <= atol + rtol * scale))
+    if isinstance(theirs, bool) or not isinstance(theirs, (int, float)):
+        return ours == theirs
+    if theirs != theirs:  # NaN
+        return ours != ours
+    return abs(ours - theirs) <= atol + rtol * abs(theirs)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_the_quick_summary_is_the_same_on_1_and_2_ranks(name, quick_run):
+    """Headline values included: a threshold that round-off could flip is reported as a fit
+    with its uncertainty (the fluidised bed's u_mf)."""
+    if _mpiexec() is None:
+        pytest.skip("no mpiexec")
+    serial, parallel = (_summary(quick_run(name, ranks)[0]) for ranks in (1, 2))
+    assert sorted(parallel) == sorted(serial)
+    tolerances = RANK_TOLERANCES[name]
+    for key, value in serial.items():
+        if key in ("u_mf", "u_mf_pressure_drop"):
+            error = 2 * np.hypot(serial[f"{key}_std"], parallel[f"{key}_std"])
+            assert abs(parallel[key] - value) <= error, (key, parallel[key], value, error)
+            continue
+        rtol, atol = tolerances.get(key, (1e-9, 0))
+        assert _agree(parallel[key], value, rtol, atol), (key, parallel[key], value)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_the_demo_runs_as_a_notebook(name, quick_run, tmp_path, monkeypatch):
+    """The demo made a notebook by jupytext and executed as it is (the options in SPARGE_ARGS,
+    ``coupling.cli.demo_main``): it shows every figure it saves inline and writes the command
+    line's outputs, with the same summary."""
+    import shlex
+
+    import jupytext
+    import nbclient
+
+    notebook = jupytext.read(DEMOS / f"{name}.py")
+    out = tmp_path / name
+    monkeypatch.setenv(
+        "SPARGE_ARGS", shlex.join(["--quick", "--out", str(out), *EXPECTED[name][0]])
+    )
+    # a kernel of this Python, whatever kernels the machine has
+    spec = tmp_path / "jupyter" / "kernels" / "sparge"
+    spec.mkdir(parents=True)
+    argv = [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"]
+    (spec / "kernel.json").write_text(json.dumps({"argv": argv, "language": "python",
+                                                  "display_name": "sparge"}))  # fmt: skip
+    monkeypatch.setenv("JUPYTER_PATH", str(tmp_path / "jupyter"))
+    client = nbclient.NotebookClient(notebook, timeout=600, kernel_name="sparge",
+                                     resources={"metadata": {"path": str(tmp_path)}})  # fmt: skip
+    client.execute()
+    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs]
+    shown = sum("image/png" in o.get("data", {}) for o in outputs)
+    printed = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
+    script, _ = quick_run(name)
+    pngs = sorted(p.name for p in script.glob("*.png"))
+    assert shown == len(pngs) > 0, (shown, pngs)
+    assert "check:" in printed, printed[-2000:]
+    assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in script.iterdir())
+    same = [json.dumps(_summary(folder), sort_keys=True) for folder in (out, script)]
+    assert same[0] == same[1]

@@ -185,14 +185,15 @@ def test_demo_run_writes_and_reads_back(mpi_tmp_path, comm, capsys):
     history = read_history(out / "history.csv")
     np.testing.assert_array_equal(history["step"], [1, 2, 3, 4, 5])
     np.testing.assert_allclose(history["energy"], history["t"] ** 2, rtol=0, atol=0)
-    snapshots = read_grains(out / "grains.h5")
+    snapshots = read_grains(out)
     assert len(snapshots) == 5
     x0 = np.array(summary["x"])
     for snap in snapshots:
         np.testing.assert_array_equal(snap["x"], x0 + snap["time"])
         np.testing.assert_array_equal(snap["v"], np.ones_like(x0))
     xdmf = (out / "grains.xdmf").read_text()
-    assert xdmf.count('<Grid Name="snapshot_') == 5 and "Polyvertex" in xdmf
+    assert xdmf.count('<Grid Name="grains" GridType="Uniform"') == 5 and "Polyvertex" in xdmf
+    assert sorted(q.name for q in (out / "grains").iterdir()) == [f"{k:06d}.h5" for k in range(5)]
 
     # a second run into the same folder keeps the first one
     demo_main(Case, build_scene, simulate, ["--quick", "--out", str(out)])
@@ -295,11 +296,10 @@ def test_full_scene_round_trip_is_exact(tmp_path):
 
 @pytest.mark.mpi
 def test_written_fields_read_back(mpi_tmp_path, comm):
-    """fields.xdmf/.h5 holds the P1 values at the written times, in the file's node order."""
+    """fields.xdmf lists the P1 values at the written times, in the file's node order."""
     import dolfinx
-    import h5py
 
-    from coupling.outputs import Run
+    from coupling.outputs import Run, read_fields
 
     mesh = dolfinx.mesh.create_unit_square(comm, 6, 5)
     space = dolfinx.fem.functionspace(mesh, ("Lagrange", 1))
@@ -313,17 +313,19 @@ def test_written_fields_read_back(mpi_tmp_path, comm):
         run.write_fields(t, [p, v])
     run.finish({})
     comm.barrier()
-    with h5py.File(mpi_tmp_path / "fields" / "fields.h5", "r") as file:
-        x = file["Mesh/mesh/geometry"][()]
+    snapshots = read_fields(mpi_tmp_path / "fields")
+    assert [snapshot["time"] for snapshot in snapshots] == [0.0, 0.5]
+    for snapshot in snapshots:
+        x, t = snapshot["geometry"], snapshot["time"]
         assert x.shape[0] == 42  # (6 + 1) * (5 + 1) vertices, gathered from every rank
-        for key, t in (("0", 0.0), ("0_5", 0.5)):
-            np.testing.assert_allclose(
-                file[f"Function/p/{key}"][()].ravel(), 1.0 + x[:, 0] + 2.0 * x[:, 1] + t, atol=1e-14
-            )
-            values = file[f"Function/v/{key}"][()]
-            np.testing.assert_allclose(values[:, 0], x[:, 1] * t, atol=1e-14)
-            np.testing.assert_allclose(values[:, 1], -x[:, 0], atol=1e-14)
-    assert "fields.h5:/Function/p/0_5" in (mpi_tmp_path / "fields" / "fields.xdmf").read_text()
+        assert snapshot["topology"].shape == (60, 3)
+        p_t = 1.0 + x[:, 0] + 2.0 * x[:, 1] + t
+        np.testing.assert_allclose(snapshot["p"].ravel(), p_t, atol=1e-14)
+        np.testing.assert_allclose(snapshot["v"][:, 0], x[:, 1] * t, atol=1e-14)
+        np.testing.assert_allclose(snapshot["v"][:, 1], -x[:, 0], atol=1e-14)
+    # one file per snapshot and one for the mesh, nothing temporary left
+    names = sorted(q.name for q in (mpi_tmp_path / "fields" / "fields").iterdir())
+    assert names == ["000000.h5", "000001.h5", "mesh_0.h5"], names
 
 
 def test_logging_keeps_one_copy_and_cuts_repeated_warnings():

@@ -1,0 +1,182 @@
+"""Contacts in tall beds at rest: sweeps and time to tolerance against bed height (issue #18).
+
+Scene: equal disks of radius r on a triangular lattice (rows of ``across`` and ``across - 1``
+disks, each resting on two below), ``layers`` rows high between two side walls, on a floor,
+under gravity; dry (the buoyant weight of an immersed bed changes g only). A bed at rest: the
+exact answer is v = 0 and a floor force equal to the bed's weight. Each height runs ``steps``
+steps of dt from rest (the first from zero impulses, the others warm-started), with the
+solver's default settings (``grains.GaussSeidelConfig()``) unless ``--tolerance`` /
+``--max-sweeps`` say otherwise, and records per step: sweeps, CG iterations, whether the cap
+stopped it, its residual, the contact CPU time, and after the last step the floor's force over
+the bed's weight and the largest grain speed.
+
+    python bench/contacts_tall_beds.py [--quick] [--layers 10,25,50,100,200,400]
+        [--random-layers 10,25,50,100] [--across 20] [--steps 20] [--tolerance T]
+        [--max-sweeps N] [--out PATH]
+
+The random beds are gravity deposits of radii r (1 +- 0.2) in the same box (the first step of
+each starts from zero impulses, as a scene's first step does). MigFlow's scontact is not run
+here yet (issue #18 asks for it as the baseline).
+"""
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+from results_path import results_path, run_header
+
+try:
+    import dolfinx_solver  # noqa: F401  (MPI before dolfinx, for the PyPI wheel: run_header)
+except ImportError:
+    pass
+
+from grains import ContactConfig, GaussSeidelConfig, GrainsConfig, GrainSolver, GrainState, Walls
+
+RADIUS = 5e-4  # m
+DENSITY = 1050.0  # kg/m^3 (polystyrene)
+DT = 1e-4  # s
+FRICTION = 0.3
+
+
+def triangular_bed(across: int, layers: int):
+    """Centres of a triangular lattice of touching disks between walls at x = 0 and
+    x = 2 r across, the first row on the floor y = 0; the box (lo, hi)."""
+    pitch = 2.0 * RADIUS
+    rows = []
+    for k in range(layers):
+        count = across if k % 2 == 0 else across - 1
+        x = RADIUS + pitch * np.arange(count) + (RADIUS if k % 2 else 0.0)
+        y = np.full(count, RADIUS + k * pitch * np.sqrt(3.0) / 2.0)
+        rows.append(np.c_[x, y])
+    x = np.concatenate(rows)
+    lo = np.zeros(2)
+    hi = np.array([pitch * across, 2.0 * x[:, 1].max() + pitch])
+    return x, lo, hi
+
+
+def random_bed(across: int, layers: int, seed: int = 0):
+    """A gravity deposit (``grains.generation.deposit``) of radii uniform in r (1 +- 0.2), as
+    many as fill ``layers`` rows of the triangular lattice at a packing fraction of 0.82, in a
+    box ``across`` mean diameters wide; (radii, centres, lo, hi, seconds to make it)."""
+    from grains import GenerationConfig
+    from grains.generation import deposit
+
+    width = 2.0 * RADIUS * across
+    count = int(0.82 * width * layers * np.sqrt(3.0) * RADIUS / (np.pi * RADIUS**2))
+    lo, hi = np.zeros(2), np.array([width, 4.0 * RADIUS * layers + 4 * RADIUS])
+    config = GrainsConfig(
+        generation=GenerationConfig(
+            count=count, radius_min=0.8 * RADIUS, radius_max=1.2 * RADIUS, seed=seed
+        ),  # fmt: skip
+        contact=ContactConfig(friction=FRICTION),
+    )
+    c0 = time.perf_counter()
+    bed = deposit(config, lo, hi)
+    return bed.state.r.copy(), bed.state.x.copy(), lo, hi, time.perf_counter() - c0
+
+
+def run(layers: int, across: int, steps: int, gauss_seidel: GaussSeidelConfig,
+        kind: str = "lattice") -> dict:  # fmt: skip
+    made = 0.0
+    if kind == "lattice":
+        x, lo, hi = triangular_bed(across, layers)
+        radii = RADIUS
+    else:
+        radii, x, lo, hi, made = random_bed(across, layers)
+    state = GrainState.from_radii(x, radii, DENSITY)
+    config = GrainsConfig(
+        contact=ContactConfig(friction=FRICTION, alert_distance=0.5 * RADIUS),
+        gauss_seidel=gauss_seidel,
+    )
+    walls = Walls.box(lo, hi)
+    solver = GrainSolver(state, config, walls, gravity=np.array([0.0, -9.81]))
+    rows = []
+    for _ in range(steps):
+        c0 = time.thread_time()
+        s = solver.step(DT)
+        rows.append((s.iterations, s.cg_iterations, s.cap_hit, s.residual, s.tolerance,
+                     time.thread_time() - c0))  # fmt: skip
+    a = np.array(rows, dtype=float)
+    weight = float(state.m.sum() * 9.81)
+    floor = int(np.flatnonzero(walls.tag == 2)[0])
+    floor_force = float(-solver.wall_impulses()[floor, 1] / DT)  # the grains push down
+    return {
+        "bed": kind,
+        "layers": layers,
+        "grains": int(state.n),
+        "seconds_to_make": made,
+        "contacts": int(solver.contacts().pn.size),
+        "first_step": {
+            "sweeps": int(a[0, 0]),
+            "cg_iterations": int(a[0, 1]),
+            "cap_hit": bool(a[0, 2]),
+            "residual_m_per_s": a[0, 3],
+            "cpu_time_s": a[0, 5],
+        },  # fmt: skip
+        "warm_steps": {
+            "steps": steps - 1,
+            "cap_hits": int(a[1:, 2].sum()),
+            "sweeps_median": float(np.median(a[1:, 0])),
+            "sweeps_max": int(a[1:, 0].max()),
+            "cg_iterations_median": float(np.median(a[1:, 1])),
+            "residual_over_tolerance_max": float(np.max(a[1:, 3] / a[1:, 4])),
+            "cpu_time_per_step_s": float(np.median(a[1:, 5])),
+        },
+        "floor_force_over_weight": floor_force / weight,
+        "max_speed_m_per_s": float(np.linalg.norm(state.v, axis=1).max()),
+    }
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--layers", default="10,25,50,100,200,400")
+    parser.add_argument("--across", type=int, default=20)
+    parser.add_argument(
+        "--random-layers",
+        default="10,25,50,100",
+        help="heights of the random beds (their deposit takes minutes past 100)",
+    )
+    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--tolerance", type=float, default=None)
+    parser.add_argument("--max-sweeps", type=int, default=None)
+    parser.add_argument("--quick", action="store_true", help="10 and 50 layers, 5 steps")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    if args.quick:
+        args.layers, args.random_layers, args.steps = "10,50", "10", 5
+    defaults = GaussSeidelConfig()
+    gauss_seidel = GaussSeidelConfig(
+        tolerance=args.tolerance or defaults.tolerance,
+        max_iterations=args.max_sweeps or defaults.max_iterations,
+    )
+    run(3, args.across, 2, gauss_seidel)  # numba's cache loaded outside the timings
+    load = os.getloadavg()[0]
+    results = []
+    heights = {"lattice": args.layers, "random": args.random_layers}
+    for kind, values in heights.items():
+        for layers in (int(v) for v in values.split(",") if v):
+            results.append(run(layers, args.across, args.steps, gauss_seidel, kind))
+            r = results[-1]
+            first, warm = r["first_step"], r["warm_steps"]
+            print(f"{kind} {layers:4d} layers, {r['grains']:5d} grains, made in "
+                  f"{r['seconds_to_make']:.0f} s: first step {first}, warm {warm}, floor/weight "
+                  f"{r['floor_force_over_weight']:.5f}, max speed {r['max_speed_m_per_s']:.2e}",
+                  flush=True)  # fmt: skip
+    record = run_header("contacts_tall_beds", args.quick) | {
+        "scene": __doc__.split("\n\n")[1].replace("\n", " "),
+        "radius_m": RADIUS, "density": DENSITY, "dt_s": DT, "friction": FRICTION,
+        "across": args.across,
+        "tolerance_m_per_s": gauss_seidel.tolerance,
+        "max_sweeps": gauss_seidel.max_iterations,
+        "load_before": load, "load_after": os.getloadavg()[0],
+        "results": results,
+    }  # fmt: skip
+    path = results_path("contacts_tall_beds.json", args.quick, args.out)
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"written {path}")
+
+
+if __name__ == "__main__":
+    main()

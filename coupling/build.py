@@ -1,7 +1,9 @@
 """What ``CoupledSimulation`` builds from its scene besides the solvers: generated grains,
 walls from the mesh boundary, the drag parameters, and the checks made before any step."""
 
+import dataclasses
 import logging
+from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
@@ -34,7 +36,7 @@ def grains(scene, domain, state=None, walls=None):
     from grains.walls import Walls
 
     if state is None:
-        state = generate_grains(scene)
+        state = generate_grains(scene, None if domain is None else domain.comm)
     if walls is None:
         walls = Walls.empty(scene.dim) if domain is None else mesh_walls(scene, domain)
     check_grains_inside(scene, state)
@@ -55,13 +57,54 @@ def initial_porosity(sim) -> None:
         phi.x.array[:] = fluid.phi.x.array
 
 
-def generate_grains(scene):
-    """A gravity deposit (``grains.generation.deposit``) of the scene's grains in its mesh box,
-    at rest."""
-    from grains.generation import deposit
+def bed_file_settings(scene) -> dict:
+    """What the scene's generated bed depends on (``grains.bed_file.bed_settings``)."""
+    from grains.bed_file import bed_settings
+
+    return bed_settings(scene.grains, scene.mesh.lower, scene.mesh.upper, scene.gravity)
+
+
+def check_bed_file(scene, comm) -> str:
+    """Why the scene's bed file cannot be read ("" when it can, or when there is none yet: the
+    run will make it). Rank 0 reads; the answer is every rank's. Collective."""
+    from grains.bed_file import BedFileError, check_bed_file
+
+    path = scene.grains.generation.bed_file if scene.grains is not None else ""
+    problem = ""
+    if path and comm.rank == 0 and Path(path).exists():
+        try:
+            check_bed_file(path, bed_file_settings(scene))
+        except BedFileError as error:
+            problem = str(error)
+    return comm.bcast(problem, root=0)
+
+
+def generate_grains(scene, comm=None):
+    """The scene's grains at rest: read from its bed file (``grains.generation.bed_file``)
+    when that exists, else a gravity deposit (``grains.generation.deposit``) in its mesh box,
+    written to the bed file when one is named (by rank 0 of ``comm``)."""
+    from grains import generation
+    from grains.bed_file import read_bed, write_bed
+    from grains.state import GrainState
 
     if scene.mesh is None or scene.mesh.file is not None:
         raise ValueError("grains: give the initial grains (no generated mesh box to fill)")
+    gen = scene.grains.generation
+    density = scene.grains.materials[gen.material].density
+    if gen.bed_file and Path(gen.bed_file).exists():
+        x, r, material = read_bed(gen.bed_file, bed_file_settings(scene))
+        log.info("grains: the bed read from %s", gen.bed_file)
+        return GrainState.from_radii(x, r, density, material=material)
+    state = _deposit(scene, generation.deposit)
+    if gen.bed_file and (comm is None or comm.rank == 0):
+        made_with = {"gauss_seidel": dataclasses.asdict(scene.grains.gauss_seidel)}
+        if write_bed(gen.bed_file, state.x, state.r, state.material, bed_file_settings(scene),
+                     made_with):  # fmt: skip
+            log.info("grains: the bed written to %s", gen.bed_file)
+    return state
+
+
+def _deposit(scene, deposit):
     dim = scene.dim
     lo, hi = np.array(scene.mesh.lower), np.array(scene.mesh.upper)
     # the generator's vertical is the last axis; sparge's is y

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from coupling.build import check_bed_file
 from coupling.config_io import (
     SceneError,
     from_dict,
@@ -236,6 +237,11 @@ def demo_main(
             print(
                 f"sparge: error: --restart: {str(args.restart)!r} does not exist", file=sys.stderr
             )
+        raise SystemExit(2)
+    problem = "" if args.restart is not None else check_bed_file(scene, comm)
+    if problem:
+        if comm.rank == 0:
+            print(f"sparge: error: grains.generation.bed_file: {problem}", file=sys.stderr)
         raise SystemExit(2)
     earlier, held = [], None
     if args.restart is not None:

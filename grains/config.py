@@ -105,6 +105,8 @@ class GenerationConfig:
 
     ``count`` grains with radii (m) in [radius_min, radius_max]: ``uniform`` draws them uniformly,
     ``bidisperse`` gives half the grains each radius. ``material`` is an index into materials.
+    ``bed_file``: a bed file (``grains.bed_file``) to read the deposit from when it exists (made
+    with the same settings, else refused), or to write it into when it does not; "": none.
     """
 
     count: int = 1000
@@ -113,6 +115,7 @@ class GenerationConfig:
     distribution: Literal["uniform", "bidisperse"] = "uniform"
     seed: int = 0
     material: int = 0
+    bed_file: str = ""
 
     def __post_init__(self):
         _check("count", self.count >= 1, ">= 1", self.count)

@@ -92,12 +92,22 @@ def test_demo_runs_quick_from_the_command_line(name, quick_run):
         assert "FAILS" not in done.stdout and "holds" in done.stdout, done.stdout[-2000:]
 
 
-def test_a_two_rank_run_logs_each_message_once(quick_run):
-    """``mpiexec -n 2`` of the quick air injection: no line from rank 1 (every message is
-    collective there), the contact summaries as many as serially."""
+def test_a_two_rank_run_logs_each_message_once(tmp_path):
+    """``mpiexec -n 2`` of the quick air injection with a Gauss-Seidel cap low enough to be
+    reported: no line from rank 1 (every message is collective there), the contact summaries
+    as many as serially."""
     if _mpiexec() is None:
         pytest.skip("no mpiexec")
-    serial, parallel = (quick_run("air_injection", ranks)[1].stderr for ranks in (1, 2))
+    demo = [sys.executable, str(DEMOS / "air_injection.py"), "--quick", "--set",
+            "case.contact_sweeps=20"]  # fmt: skip
+
+    def stderr(*launcher, out):
+        command = [*launcher, *demo, "--out", str(tmp_path / out)]
+        done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-3000:]
+        return done.stderr
+
+    serial, parallel = stderr(out="serial"), stderr(_mpiexec(), "-n", "2", out="parallel")
     assert "[rank 1]" not in parallel, parallel[-2000:]
     assert parallel.count("contacts: Gauss-Seidel") == serial.count("contacts: Gauss-Seidel") > 0
 

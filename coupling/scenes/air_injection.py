@@ -80,6 +80,8 @@ PRESETS = {
         dt=2e-3,
         cell_size=5e-3,
         drag_voidage="hoomans",
+        bed_file="",
+        contact_sweeps=5000,
     ),
     "fine": dict(
         width=0.012,
@@ -94,6 +96,8 @@ PRESETS = {
         dt=1e-3,
         cell_size=1e-3,
         drag_voidage="area",
+        bed_file="",
+        contact_sweeps=200,
     ),
     "paper": dict(
         width=0.04,
@@ -108,6 +112,8 @@ PRESETS = {
         dt=2e-4,
         cell_size=1e-3,
         drag_voidage="hoomans",
+        bed_file="out/beds/air_injection_paper.h5",
+        contact_sweeps=200,
     ),
 }
 
@@ -133,6 +139,11 @@ class Case:
     emission_gas_fraction: where the gas fraction on the line above the bed exceeds this, gas
         leaves the bed there (emission points), in (0, 1).
     seed: seed of the grain sizes.
+    bed_file: the bed file the deposit is read from, or written to when it does not exist
+        (``grains.bed_file``; "": none, the deposit is made at every run).
+    contact_sweeps: the Gauss-Seidel's cap on sweeps per grain step (``grains.gauss_seidel.
+        max_iterations``): 5,000 in the default preset, where the contacts then converge in
+        99.7 % of the steps; 200 in the others (docs/performance.md, "Contacts").
     """
 
     preset: Literal["default", "fine", "paper"] = "default"
@@ -159,6 +170,8 @@ class Case:
     fluidised_speed: float | None = None
     emission_gas_fraction: float = 0.1
     seed: int = 0
+    bed_file: str | None = None
+    contact_sweeps: int | None = None
 
     def __post_init__(self):
         check("preset", self.preset in PRESETS, f"one of {sorted(PRESETS)}", self.preset)
@@ -172,6 +185,7 @@ class Case:
             if not (math.isfinite(v[name]) and v[name] > 0):
                 raise ValueError(f"{name}: must be > 0 (got {v[name]!r})")
         check("flow_rate", v["flow_rate"] > 0, "> 0 L/min", v["flow_rate"])
+        check("contact_sweeps", v["contact_sweeps"] >= 1, ">= 1", v["contact_sweeps"])
         check("polydispersity", 0 <= v["polydispersity"] < 0.5, "in [0, 0.5)", v["polydispersity"])
         if not v["inlet_width"] < v["width"]:
             raise ValueError(
@@ -306,9 +320,13 @@ def build_scene(case: Case, quick: bool) -> Scene:
     grains = GrainsConfig(
         materials=(Material("polystyrene", c.grain_density),),
         contact=ContactConfig(friction=c.friction),
-        gauss_seidel=GaussSeidelConfig(tolerance=1e-5, max_iterations=200),
+        gauss_seidel=GaussSeidelConfig(tolerance=1e-5, max_iterations=c.contact_sweeps),
         generation=GenerationConfig(
-            count=c.grain_count(), radius_min=r_min, radius_max=r_max, seed=c.seed
+            count=c.grain_count(),
+            radius_min=r_min,
+            radius_max=r_max,
+            seed=c.seed,
+            bed_file=c.bed_file,
         ),
     )
     steps = max(1, round(c.t_end / c.dt))

@@ -12,19 +12,22 @@ the bed's weight and the largest grain speed.
 
     python bench/contacts_tall_beds.py [--quick] [--layers 10,25,50,100,200,400]
         [--random-layers 10,25,50,100] [--across 20] [--steps 20] [--tolerance T]
-        [--max-sweeps N] [--out PATH]
+        [--max-sweeps N] [--no-migflow] [--out PATH]
 
 The random beds are gravity deposits of radii r (1 +- 0.2) in the same box (the first step of
-each starts from zero impulses, as a scene's first step does). MigFlow's scontact is not run
-here yet (issue #18 asks for it as the baseline).
+each starts from zero impulses, as a scene's first step does). MigFlow 1.4's scontact runs the
+same beds and steps in its own venv (``bench/grains_step.py``'s, made on first use), its
+tolerance the distance tolerance x dt (the same stopping rule: bench/grains_step.py's notes).
 """
 
 import argparse
 import json
 import os
 import time
+from pathlib import Path
 
 import numpy as np
+from grains_step import migflow_python
 from results_path import results_path, run_header
 
 try:
@@ -34,6 +37,7 @@ except ImportError:
 
 from grains import ContactConfig, GaussSeidelConfig, GrainsConfig, GrainSolver, GrainState, Walls
 
+HERE = Path(__file__).resolve().parent
 RADIUS = 5e-4  # m
 DENSITY = 1050.0  # kg/m^3 (polystyrene)
 DT = 1e-4  # s
@@ -77,8 +81,42 @@ def random_bed(across: int, layers: int, seed: int = 0):
     return bed.state.r.copy(), bed.state.x.copy(), lo, hi, time.perf_counter() - c0
 
 
+def run_migflow(python, x, radii, lo, hi, steps: int, tolerance: float) -> dict:
+    """MigFlow 1.4's scontact on the same bed (``bench/migflow/contacts.py`` in its venv):
+    the same steps from zero impulses, its tolerance the distance ``tolerance`` dt."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "bed.npz"
+        r = np.broadcast_to(np.asarray(radii, dtype=float), (len(x),))
+        np.savez(path, x=x, r=r, density=DENSITY, lo=lo, hi=hi)
+        env = dict(os.environ, MKL_NUM_THREADS="1", OMP_NUM_THREADS="1")
+        command = [str(python), str(HERE / "migflow" / "contacts.py"), str(path), str(DT),
+                   str(tolerance * DT), str(steps), str(FRICTION)]  # fmt: skip
+        done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=7200)
+    if done.returncode != 0:
+        return {"skipped": f"MigFlow run failed: {done.stderr[-500:]}"}
+    d = json.loads(done.stdout.strip().splitlines()[-1])
+    iterations = np.array(d["iterations"])
+    return {
+        "first_step": {
+            "iterations": int(abs(iterations[0])),
+            "converged": bool(iterations[0] >= 0),
+            "cpu_time_s": d["cpu_time_step"][0],
+        },  # fmt: skip
+        "warm_steps": {
+            "steps": steps - 1,
+            "not_converged": int(np.sum(iterations[1:] < 0)),
+            "iterations_median (MigFlow's count)": float(np.median(np.abs(iterations[1:]))),
+            "cpu_time_per_step_s": float(np.median(d["cpu_time_step"][1:])),
+        },
+        "max_speed_m_per_s": float(d["v_max"][-1]),
+    }
+
+
 def run(layers: int, across: int, steps: int, gauss_seidel: GaussSeidelConfig,
-        kind: str = "lattice") -> dict:  # fmt: skip
+        kind: str = "lattice", migflow=None) -> dict:  # fmt: skip
     made = 0.0
     if kind == "lattice":
         x, lo, hi = triangular_bed(across, layers)
@@ -102,7 +140,11 @@ def run(layers: int, across: int, steps: int, gauss_seidel: GaussSeidelConfig,
     weight = float(state.m.sum() * 9.81)
     floor = int(np.flatnonzero(walls.tag == 2)[0])
     floor_force = float(-solver.wall_impulses()[floor, 1] / DT)  # the grains push down
+    baseline = {"skipped": "no MigFlow venv (--no-migflow, or its setup failed)"}
+    if migflow is not None:
+        baseline = run_migflow(migflow, x, radii, lo, hi, steps, gauss_seidel.tolerance)
     return {
+        "migflow": baseline,
         "bed": kind,
         "layers": layers,
         "grains": int(state.n),
@@ -142,6 +184,7 @@ def main():
     parser.add_argument("--tolerance", type=float, default=None)
     parser.add_argument("--max-sweeps", type=int, default=None)
     parser.add_argument("--quick", action="store_true", help="10 and 50 layers, 5 steps")
+    parser.add_argument("--no-migflow", action="store_true", help="without MigFlow's baseline")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     if args.quick:
@@ -151,13 +194,16 @@ def main():
         tolerance=args.tolerance or defaults.tolerance,
         max_iterations=args.max_sweeps or defaults.max_iterations,
     )
+    migflow, why = (None, "--no-migflow") if args.no_migflow else migflow_python()
+    if migflow is None:
+        print(f"MigFlow skipped: {why}")
     run(3, args.across, 2, gauss_seidel)  # numba's cache loaded outside the timings
     load = os.getloadavg()[0]
     results = []
     heights = {"lattice": args.layers, "random": args.random_layers}
     for kind, values in heights.items():
         for layers in (int(v) for v in values.split(",") if v):
-            results.append(run(layers, args.across, args.steps, gauss_seidel, kind))
+            results.append(run(layers, args.across, args.steps, gauss_seidel, kind, migflow))
             r = results[-1]
             first, warm = r["first_step"], r["warm_steps"]
             print(f"{kind} {layers:4d} layers, {r['grains']:5d} grains, made in "

@@ -355,9 +355,7 @@ class Run:
             return
         record = {"state": state, "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         record |= {key: _json_ready(value) for key, value in details.items()}
-        temporary = self.out / "status.json.tmp"
-        temporary.write_text(json.dumps(record, indent=2) + "\n")
-        os.replace(temporary, self.out / "status.json")
+        _write_text_atomically(self.out / "status.json", json.dumps(record, indent=2) + "\n")
 
     def progress(self, t: float, **postfix) -> None:
         """Advance the rank-0 progress bar to simulated time ``t`` (s)."""

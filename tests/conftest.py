@@ -6,6 +6,7 @@ barrier so that ranks leave each test together.
 
 import gc
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -23,6 +24,17 @@ from mpi4py import MPI
 def comm():
     """The world communicator."""
     return MPI.COMM_WORLD
+
+
+@pytest.fixture(scope="session")
+def two_ranks():
+    """The launcher of a 2-rank subprocess, [mpiexec, "-n", "2"]: the venv's mpiexec (the mpich
+    wheel's), else the one on PATH; a test that asks for it is skipped where there is none."""
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    mpiexec = str(mpiexec) if mpiexec.exists() else shutil.which("mpiexec")
+    if mpiexec is None:
+        pytest.skip("no mpiexec")
+    return [mpiexec, "-n", "2"]
 
 
 @pytest.fixture

@@ -38,33 +38,26 @@ EXPECTED = {
 }
 
 
-def _mpiexec():
-    import shutil
-
-    mpiexec = Path(sys.executable).parent / "mpiexec"
-    return str(mpiexec) if mpiexec.exists() else shutil.which("mpiexec")
-
-
 _RUNS: dict = {}
 
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
-    """quick_run(name, ranks): the quick demo run once per module as a user runs it, ``python
-    demos/NAME.py --quick`` (under ``mpiexec -n ranks``): (its output folder, the finished
-    process)."""
+    """quick_run(name, launcher=()): the quick demo run once per module as a user runs it,
+    ``python demos/NAME.py --quick`` (after ``launcher``, the ``two_ranks`` fixture's for 2
+    ranks): (its output folder, the finished process)."""
 
-    def run(name, ranks=1):
-        if (name, ranks) not in _RUNS:
+    def run(name, launcher=()):
+        key = (name, tuple(launcher))
+        if key not in _RUNS:
             extra = EXPECTED[name][0]
-            out = tmp_path_factory.mktemp(f"{name}-{ranks}") / name
-            launcher = [] if ranks == 1 else [_mpiexec(), "-n", str(ranks)]
+            out = tmp_path_factory.mktemp(f"{name}-{len(_RUNS)}") / name
             command = [*launcher, sys.executable, str(DEMOS / f"{name}.py"), "--quick", "--out",
                        str(out), *extra]  # fmt: skip
             done = subprocess.run(command, capture_output=True, text=True, timeout=600)
             assert done.returncode == 0, done.stderr[-3000:]
-            _RUNS[name, ranks] = (out, done)
-        return _RUNS[name, ranks]
+            _RUNS[key] = (out, done)
+        return _RUNS[key]
 
     yield run
     _RUNS.clear()
@@ -92,12 +85,10 @@ def test_demo_runs_quick_from_the_command_line(name, quick_run):
         assert "FAILS" not in done.stdout and "holds" in done.stdout, done.stdout[-2000:]
 
 
-def test_a_two_rank_run_logs_each_message_once(tmp_path):
+def test_a_two_rank_run_logs_each_message_once(tmp_path, two_ranks):
     """``mpiexec -n 2`` of the quick air injection with a Gauss-Seidel cap low enough to be
     reported: no line from rank 1 (every message is collective there), the contact summaries
     as many as serially."""
-    if _mpiexec() is None:
-        pytest.skip("no mpiexec")
     demo = [sys.executable, str(DEMOS / "air_injection.py"), "--quick", "--set",
             "case.contact_sweeps=20"]  # fmt: skip
 
@@ -107,7 +98,7 @@ def test_a_two_rank_run_logs_each_message_once(tmp_path):
         assert done.returncode == 0, done.stderr[-3000:]
         return done.stderr
 
-    serial, parallel = stderr(out="serial"), stderr(_mpiexec(), "-n", "2", out="parallel")
+    serial, parallel = stderr(out="serial"), stderr(*two_ranks, out="parallel")
     assert "[rank 1]" not in parallel, parallel[-2000:]
     assert parallel.count("contacts: Gauss-Seidel") == serial.count("contacts: Gauss-Seidel") > 0
 
@@ -245,12 +236,10 @@ def _agree(ours, theirs, rtol, atol) -> bool:
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
-def test_the_quick_summary_is_the_same_on_1_and_2_ranks(name, quick_run):
+def test_the_quick_summary_is_the_same_on_1_and_2_ranks(name, quick_run, two_ranks):
     """Headline values included: a threshold that round-off could flip is reported as a fit
     with its uncertainty (the fluidised bed's u_mf)."""
-    if _mpiexec() is None:
-        pytest.skip("no mpiexec")
-    serial, parallel = (_summary(quick_run(name, ranks)[0]) for ranks in (1, 2))
+    serial, parallel = (_summary(quick_run(name, launcher)[0]) for launcher in ((), two_ranks))
     assert sorted(parallel) == sorted(serial)
     tolerances = RANK_TOLERANCES[name]
     for key, value in serial.items():

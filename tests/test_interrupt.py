@@ -76,18 +76,12 @@ def test_ctrl_c_stops_with_a_checkpoint_and_the_run_goes_on_from_it(tmp_path):
             assert summaries[0][key] == value, key
 
 
-def test_ctrl_c_on_two_ranks_never_hangs(tmp_path):
+def test_ctrl_c_on_two_ranks_never_hangs(tmp_path, two_ranks):
     """10 interruptions of a 2-rank run under mpiexec, at different moments."""
-    import shutil
-
-    mpiexec = Path(sys.executable).parent / "mpiexec"
-    mpiexec = str(mpiexec) if mpiexec.exists() else shutil.which("mpiexec")
-    if mpiexec is None:
-        pytest.skip("no mpiexec")
     for attempt in range(10):
         out = tmp_path / f"try{attempt}"
         delay = 0.15 * attempt  # from the first steps to about 40 % of the run
-        status, seconds, stderr = _interrupted(out, launcher=(mpiexec, "-n", "2"), delay=delay)
+        status, seconds, stderr = _interrupted(out, launcher=two_ranks, delay=delay)
         assert status == 130 and seconds < 15, (attempt, status, seconds, stderr[-2000:])
         assert stderr.count("interrupted at step") == 1, stderr[-2000:]
         assert _status(out)["state"] == "interrupted"
@@ -150,18 +144,10 @@ def _every_file_left_opens(out: Path) -> int:
 
 
 @pytest.mark.parametrize("ranks", [1, 2])
-def test_a_kill_at_any_moment_leaves_every_earlier_snapshot_readable(ranks, tmp_path):
+def test_a_kill_at_any_moment_leaves_every_earlier_snapshot_readable(ranks, tmp_path, request):
     """10 SIGKILLs at random moments of a run writing fields, grains and checkpoints, serially
     and of every process of a 2-rank run: every file left opens, every snapshot listed reads."""
-    import shutil
-
-    launcher = ()
-    if ranks == 2:
-        mpiexec = Path(sys.executable).parent / "mpiexec"
-        mpiexec = str(mpiexec) if mpiexec.exists() else shutil.which("mpiexec")
-        if mpiexec is None:
-            pytest.skip("no mpiexec")
-        launcher = (mpiexec, "-n", "2")
+    launcher = () if ranks == 1 else request.getfixturevalue("two_ranks")
     delays = np.random.default_rng(19 + ranks).uniform(0.0, 2.5, 10)
     listed = []
     for attempt, delay in enumerate(delays):

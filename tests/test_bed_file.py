@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 from mpi4py import MPI
+from rank_agreement import RANK_TOLERANCES, agree
 
 from coupling.cli import demo_main
 from coupling.scenes import air_injection
@@ -54,9 +55,11 @@ def test_a_later_run_reads_the_bed_instead_of_depositing_it(made, mpi_tmp_path, 
     if MPI.COMM_WORLD.size == 1:
         assert _without_timings(again) == _without_timings(first)
     else:  # two 2-rank runs agree to round-off only (the fluid's parallel sums)
+        tolerances = RANK_TOLERANCES["air_injection"]
         for key, value in first.items():
-            if isinstance(value, float) and key != "timings":
-                assert again[key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
+            if key != "timings":
+                rtol, atol = tolerances.get(key, (1e-9, 0))
+                assert agree(again[key], value, rtol, atol), (key, again[key], value)
     assert bed.read_bytes() == data
     assert not [p for p in bed.parent.iterdir() if p.name != bed.name]  # no temporary left
 

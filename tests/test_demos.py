@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rank_agreement import RANK_TOLERANCES, agree
 
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
 
@@ -194,47 +195,6 @@ def test_a_bad_restart_is_refused_before_any_work(bad, message, settling_checkpo
     assert not list(tmp_path.glob("out.previous-*"))
 
 
-#: per demo, the summary entries that may differ between 1 and 2 ranks, as (rtol, atol): a
-#: list's rtol is relative to its largest magnitude. Every other entry agrees to 1e-9 (relative;
-#: the fluid's sums are taken in another order on 2 ranks). "u_mf" agrees within twice the
-#: standard error of the two fits instead.
-RANK_TOLERANCES = {
-    "air_injection": {
-        "gas_escaped": (0, 1e-18),
-        "gas_in_domain": (1e-9, 0),
-        "gas_volume_balance_error": (0, 1e-11),
-        "momentum_defect": (0, 1e-14),
-    },
-    "settling": {},
-    "fluidized_bed": {
-        # over 10 deposits the largest differences are 0.001-0.039 W, 0.001-0.016, 2e-5-0.0023
-        # of the height, 0-0.002 and 0-0.002 (docs/verification.md, "Fluidised bed")
-        "pressure_drop": (0.05, 0),
-        "carried_fraction": (0.03, 0),
-        "bed_height": (0.005, 0),
-        "carried_plateau": (0.01, 0),
-        "carried_at_end": (0.01, 0),
-        "u_mf_std": (0.5, 0),
-        "u_mf_pressure_drop_std": (0.5, 0),
-    },
-    "rayleigh_taylor": {"heavy_phase_drift": (0, 1e-13)},
-    "dam_break": {"water_drift": (0, 1e-13)},
-    "column_collapse": {},
-}
-
-
-def _agree(ours, theirs, rtol, atol) -> bool:
-    if isinstance(theirs, list):
-        a, b = np.ravel(np.array(ours, dtype=float)), np.ravel(np.array(theirs, dtype=float))
-        scale = np.max(np.abs(b), initial=0.0)
-        return a.shape == b.shape and bool(np.all(np.abs(a - b) <= atol + rtol * scale))
-    if isinstance(theirs, bool) or not isinstance(theirs, (int, float)):
-        return ours == theirs
-    if theirs != theirs:  # NaN
-        return ours != ours
-    return abs(ours - theirs) <= atol + rtol * abs(theirs)
-
-
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_the_quick_summary_is_the_same_on_1_and_2_ranks(name, quick_run, two_ranks):
     """Headline values included: a threshold that round-off could flip is reported as a fit
@@ -248,7 +208,7 @@ def test_the_quick_summary_is_the_same_on_1_and_2_ranks(name, quick_run, two_ran
             assert abs(parallel[key] - value) <= error, (key, parallel[key], value, error)
             continue
         rtol, atol = tolerances.get(key, (1e-9, 0))
-        assert _agree(parallel[key], value, rtol, atol), (key, parallel[key], value)
+        assert agree(parallel[key], value, rtol, atol), (key, parallel[key], value)
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))

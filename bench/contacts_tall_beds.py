@@ -81,6 +81,22 @@ def random_bed(across: int, layers: int, seed: int = 0):
     return bed.state.r.copy(), bed.state.x.copy(), lo, hi, time.perf_counter() - c0
 
 
+def sequential_bed(across: int, layers: int, seed: int = 0):
+    """The same grains as ``random_bed`` seated one by one (``grains.sequential.place``): a bed
+    at rest by construction; (radii, centres, lo, hi, seconds to make it)."""
+    from grains.sequential import place
+
+    width = 2.0 * RADIUS * across
+    count = int(0.82 * width * layers * np.sqrt(3.0) * RADIUS / (np.pi * RADIUS**2))
+    rng = np.random.default_rng(seed)
+    radii = rng.uniform(0.8 * RADIUS, 1.2 * RADIUS, count)
+    c0 = time.perf_counter()
+    x, _ = place(radii, rng.random(count), 0.0, width, 0.0)
+    made = time.perf_counter() - c0
+    lo, hi = np.zeros(2), np.array([width, 2.0 * x[:, 1].max() + 4 * RADIUS])
+    return radii, x, lo, hi, made
+
+
 def run_migflow(python, x, radii, lo, hi, steps: int, tolerance: float) -> dict:
     """MigFlow 1.4's scontact on the same bed (``bench/migflow/contacts.py`` in its venv):
     the same steps from zero impulses, its tolerance the distance ``tolerance`` dt."""
@@ -121,8 +137,10 @@ def run(layers: int, across: int, steps: int, gauss_seidel: GaussSeidelConfig,
     if kind == "lattice":
         x, lo, hi = triangular_bed(across, layers)
         radii = RADIUS
-    else:
+    elif kind == "random":
         radii, x, lo, hi, made = random_bed(across, layers)
+    else:
+        radii, x, lo, hi, made = sequential_bed(across, layers)
     state = GrainState.from_radii(x, radii, DENSITY)
     config = GrainsConfig(
         contact=ContactConfig(friction=FRICTION, alert_distance=0.5 * RADIUS),
@@ -180,6 +198,7 @@ def main():
         default="10,25,50,100",
         help="heights of the random beds (their deposit takes minutes past 100)",
     )
+    parser.add_argument("--sequential-layers", default="10,25,50,100,200,400")
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--tolerance", type=float, default=None)
     parser.add_argument("--max-sweeps", type=int, default=None)
@@ -189,6 +208,7 @@ def main():
     args = parser.parse_args()
     if args.quick:
         args.layers, args.random_layers, args.steps = "10,50", "10", 5
+        args.sequential_layers = "10,50"
     defaults = GaussSeidelConfig()
     gauss_seidel = GaussSeidelConfig(
         tolerance=args.tolerance or defaults.tolerance,
@@ -200,7 +220,8 @@ def main():
     run(3, args.across, 2, gauss_seidel)  # numba's cache loaded outside the timings
     load = os.getloadavg()[0]
     results = []
-    heights = {"lattice": args.layers, "random": args.random_layers}
+    heights = {"lattice": args.layers, "random": args.random_layers,
+               "sequential": args.sequential_layers}  # fmt: skip
     for kind, values in heights.items():
         for layers in (int(v) for v in values.split(",") if v):
             results.append(run(layers, args.across, args.steps, gauss_seidel, kind, migflow))

@@ -156,6 +156,9 @@ class Scene:
             raise ValueError("mesh: a scene with a fluid needs a mesh section")
         if self.coupling is not None and (self.fluid is None or self.grains is None):
             raise ValueError("coupling: needs both a fluid and a grains section")
+        if self.grains is not None and self.dim != 2:
+            method = self.grains.generation.method
+            check("grains.generation.method", method == "gravity", "'gravity' in 3D", method)
         _check_between_sections(self)
 
     @property

@@ -91,6 +91,8 @@ def _read(path, settings: dict, arrays: bool = False):
             if file.attrs.get("format") != FORMAT:
                 raise BedFileError(f"{str(path)!r} is not a bed file (no {FORMAT!r} mark)")
             stored = json.loads(file.attrs["settings"])
+            # a file that records no deposit method holds a gravity deposit
+            stored.setdefault("grains.generation.method", "gravity")
             _compare(path, stored, settings)
             if not arrays:
                 return None

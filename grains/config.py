@@ -101,12 +101,16 @@ class GaussSeidelConfig:
 
 @dataclass(frozen=True)
 class GenerationConfig:
-    """A seeded polydisperse packing made by gravity deposition.
+    """A seeded polydisperse packing made by deposition (``grains.generation.deposit``).
 
     ``count`` grains with radii (m) in [radius_min, radius_max]: ``uniform`` draws them uniformly,
     ``bidisperse`` gives half the grains each radius. ``material`` is an index into materials.
     ``bed_file``: a bed file (``grains.bed_file``) to read the deposit from when it exists (made
     with the same settings, else refused), or to write it into when it does not; "": none.
+    ``method``: ``gravity``, the grains fall from a loose lattice and settle under the contact
+    solver; ``sequential`` (disks only), each grain is seated in turn where it first rests
+    (``grains.sequential``), then the bed settles under the solver from there: the same
+    packing fraction in a small fraction of the steps.
     """
 
     count: int = 1000
@@ -116,9 +120,14 @@ class GenerationConfig:
     seed: int = 0
     material: int = 0
     bed_file: str = ""
+    method: Literal["gravity", "sequential"] = "gravity"
 
     def __post_init__(self):
         _check("count", self.count >= 1, ">= 1", self.count)
+        _check(
+            "method", self.method in ("gravity", "sequential"), "'gravity' or 'sequential'",
+            self.method,
+        )  # fmt: skip
         _check("radius_min", self.radius_min > 0, "> 0", self.radius_min)
         _check("radius_max", self.radius_max >= self.radius_min, ">= radius_min", self.radius_max)
         _check(

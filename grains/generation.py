@@ -1,8 +1,10 @@
-"""Seeded polydisperse packings by gravity deposition.
+"""Seeded polydisperse packings by deposition.
 
 Grains drawn from the size distribution start on a loose jittered lattice filling the region
-from its floor up, fall under gravity inside the region's walls (floor and sides, a box of
-half-spaces) and settle under the NSCD solver until their largest speed is small.
+from its floor up (``method = "gravity"``), or seated one by one where each first rests
+(``"sequential"``, disks: ``grains.sequential``), then fall and settle under gravity inside
+the region's walls (floor and sides, a box of half-spaces) under the NSCD solver until their
+rms speed is small.
 """
 
 import logging
@@ -93,28 +95,42 @@ def deposit(
 ) -> Deposit:
     """Deposit ``config.generation`` grains into the box [lo, hi] (the last axis is vertical,
     gravity [m/s^2] points down it, the top is open). ``dt`` defaults to a step in which the
-    fastest falling grain moves a quarter of the smallest radius; the run stops when the rms
-    speed is below ``settle_speed`` (default 1e-2 sqrt(g r_min)) or at ``max_time``. The grains
-    fall through a viscous medium: an implicit drag K = damping / t_fall towards rest, with
-    t_fall the free-fall time of the lattice's height (it shortens the creep after impact, it
-    does not change the contact law). The Gauss–Seidel ``tolerance`` [m/s] defaults to
-    min(1e-4 r_min / dt, 0.05 g dt); while the grains move, each step's tolerance is
-    ``relative_tolerance`` times their rms speed of the previous step when that is larger
-    (at most 1e-4 r_min / dt: a step's overlap error stays below 1e-4 r_min), so that the
-    falling, colliding bed is solved to a relative accuracy and the settling one to
-    ``tolerance`` (0 turns this off)."""
+    fastest falling grain moves a quarter of the smallest radius (from the lattice's top, or
+    for seated grains over a largest diameter); the run stops when the rms speed is below
+    ``settle_speed`` (default 1e-2 sqrt(g r_min); seated grains, which start at rest, also
+    need 20 steps in a row whose contacts met their tolerance) or at ``max_time`` (default
+    6 t_fall + 0.05 s). The grains fall through a viscous medium: an implicit drag
+    K = damping / t_fall towards rest, with t_fall the free-fall time of the bed's height (it
+    shortens the creep after impact, it does not change the contact law). The Gauss–Seidel
+    ``tolerance`` [m/s] defaults to min(1e-4 r_min / dt, 0.05 g dt); while the grains move,
+    each step's tolerance is ``relative_tolerance`` times their rms speed of the previous step
+    when that is larger (at most 1e-4 r_min / dt: a step's overlap error stays below
+    1e-4 r_min), so that the falling, colliding bed is solved to a relative accuracy and the
+    settling one to ``tolerance`` (0 turns this off)."""
     gen = config.generation
     lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
     dim = lo.size
     rng = np.random.default_rng(gen.seed)
     radii = draw_radii(gen, rng)
-    x = loose_lattice(radii, lo, hi, rng)
+    if gen.method == "sequential":
+        if dim != 2:
+            raise ValueError("grains.generation.method: 'sequential' is for disks (2D) only")
+        from grains.sequential import place
+
+        x, unseated = place(radii, rng.random(radii.size), lo[0], hi[0], lo[1])
+        if unseated:
+            log.warning("deposit: %d grains without a seat (left where they stopped)", unseated)
+    else:
+        x = loose_lattice(radii, lo, hi, rng)
     density = config.materials[gen.material].density
     state = GrainState.from_radii(x, radii, density, material=np.full(radii.size, gen.material))
     walls = Walls.box(lo, hi, open_top=True, material=gen.material)
     g = np.zeros(dim)
     g[-1] = -gravity
-    fall = float(x[:, -1].max() - lo[-1])
+    seated = gen.method == "sequential"
+    height = float(x[:, -1].max() - lo[-1])
+    # the largest fall of a grain (seated grains: about a diameter while the bed takes its load)
+    fall = 2.0 * float(radii.max()) if seated else height
     v_fall = np.sqrt(2.0 * gravity * max(fall, radii.min()))
     rmin = float(radii.min())
     if dt is None:
@@ -123,7 +139,7 @@ def deposit(
         tolerance = min(1e-4 * rmin / dt, 0.05 * gravity * dt)
     gs = replace(config.gauss_seidel, tolerance=tolerance, position_tolerance=None)
     solver = GrainSolver(state, replace(config, gauss_seidel=gs), walls, gravity=g)
-    t_fall = np.sqrt(2.0 * fall / gravity)
+    t_fall = np.sqrt(2.0 * height / gravity)  # the bed's: it settles (and compacts) in a few
     if max_time is None:
         max_time = 6.0 * t_fall + 0.05
     if settle_speed is None:
@@ -132,6 +148,7 @@ def deposit(
     # a viscous medium (implicit drag towards rest) ends the post-impact creep sooner
     drag = np.full(radii.size, damping / t_fall)
     ceiling = max(tolerance, 1e-4 * rmin / dt)
+    caps_before = 0
     while t < max_time:
         if relative_tolerance > 0.0:
             rms = np.sqrt(np.mean(np.sum(state.v**2, axis=1)))
@@ -139,9 +156,12 @@ def deposit(
         solver.step(dt, drag_coefficient=drag)
         t += dt
         steps += 1
-        if t > t_fall and steps % 20 == 0:
+        if (t > t_fall or seated) and steps % 20 == 0:  # seated grains fall no height
             speed = float(np.sqrt(np.mean(np.sum(state.v**2, axis=1))))
-            if speed < settle_speed:
+            # seated grains start at rest: slow proves nothing while their contacts are capped
+            converged = not seated or solver.cap_hits == caps_before
+            caps_before = solver.cap_hits
+            if speed < settle_speed and converged:
                 settled = True
                 break
     if not settled:

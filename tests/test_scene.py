@@ -269,6 +269,10 @@ FULL_BAD_INPUTS = [
     ),
     (["grains.contact.friction=-0.1"], "grains.contact.friction: must be >= 0"),
     (["grains.generation.radius_min=-1e-4"], "grains.generation.radius_min: must be > 0"),
+    (
+        ["grains.generation.method='rain'"],
+        "grains.generation.method: must be one of 'gravity', 'sequential'",
+    ),
     (["fluid.gravity=[0.0, -1.0]"], "fluid.gravity: must be empty or equal the scene's gravity"),
     (["mesh=none"], "mesh: a scene with a fluid needs a mesh section"),
     (["fluid.beta=-1"], "fluid.beta: must be >= 0"),

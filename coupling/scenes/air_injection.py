@@ -6,7 +6,7 @@ with the inlet in the middle of the bottom (its own gmsh curve, refined to 0.7 o
 the top is an outlet at p = 0 where grains and gas leave. The gap h turns the injected 3D flow
 rate Q (L/min) into a 2D rate per unit depth Q / h and adds the plates' friction 12 mu v / h^2
 on the fluid; gas volumes are 3D volumes of the cell (m^3), the 2D areas times the gap. The bed
-is a dry gravity deposit (``grains.generation.deposit``) in the mesh box.
+is a dry deposit (``grains.generation.deposit``, ``case.deposit``) in the mesh box.
 
 Presets (``case.preset``; any case value left None comes from the preset, any value given wins):
 
@@ -82,6 +82,7 @@ PRESETS = {
         drag_voidage="hoomans",
         bed_file="",
         contact_sweeps=5000,
+        deposit="gravity",
     ),
     "fine": dict(
         width=0.012,
@@ -98,6 +99,7 @@ PRESETS = {
         drag_voidage="area",
         bed_file="",
         contact_sweeps=200,
+        deposit="gravity",
     ),
     "paper": dict(
         width=0.04,
@@ -114,6 +116,7 @@ PRESETS = {
         drag_voidage="hoomans",
         bed_file="out/beds/air_injection_paper.h5",
         contact_sweeps=200,
+        deposit="sequential",
     ),
 }
 
@@ -144,6 +147,9 @@ class Case:
     contact_sweeps: the Gauss-Seidel's cap on sweeps per grain step (``grains.gauss_seidel.
         max_iterations``): 5,000 in the default preset, where the contacts then converge in
         99.7 % of the steps; 200 in the others (docs/performance.md, "Contacts").
+    deposit: how the bed is made (``grains.generation.method``): "gravity" (from a loose
+        lattice) in the default and fine presets, "sequential" (grains seated one by one,
+        then settled) in the paper preset, whose gravity deposit takes hours.
     """
 
     preset: Literal["default", "fine", "paper"] = "default"
@@ -172,6 +178,7 @@ class Case:
     seed: int = 0
     bed_file: str | None = None
     contact_sweeps: int | None = None
+    deposit: Literal["gravity", "sequential"] | None = None
 
     def __post_init__(self):
         check("preset", self.preset in PRESETS, f"one of {sorted(PRESETS)}", self.preset)
@@ -186,6 +193,8 @@ class Case:
                 raise ValueError(f"{name}: must be > 0 (got {v[name]!r})")
         check("flow_rate", v["flow_rate"] > 0, "> 0 L/min", v["flow_rate"])
         check("contact_sweeps", v["contact_sweeps"] >= 1, ">= 1", v["contact_sweeps"])
+        deposit = v["deposit"]
+        check("deposit", deposit in ("gravity", "sequential"), "'gravity' or 'sequential'", deposit)
         check("polydispersity", 0 <= v["polydispersity"] < 0.5, "in [0, 0.5)", v["polydispersity"])
         if not v["inlet_width"] < v["width"]:
             raise ValueError(
@@ -327,6 +336,7 @@ def build_scene(case: Case, quick: bool) -> Scene:
             radius_max=r_max,
             seed=c.seed,
             bed_file=c.bed_file,
+            method=c.deposit,
         ),
     )
     steps = max(1, round(c.t_end / c.dt))

@@ -1,4 +1,4 @@
-"""Fits of measured curves: the knee of a rise that levels off.
+"""Fits of measured curves: the knee of a rise that levels off; a parabolic outline.
 
 A packed bed under a growing through-flow carries a share of its weight that rises in proportion
 to the superficial velocity U and levels off once the bed is lifted. The minimum fluidisation
@@ -6,6 +6,12 @@ velocity is the knee of that curve: where the fixed bed's line meets the plateau
 construction of a pressure-drop curve in the fluidisation literature). Fitted over every sample,
 the knee moves little when one sample does; the first crossing of a threshold that the plateau
 only just reaches is ill-conditioned instead.
+
+A fluidised zone above an inlet is bounded by a parabola with its vertex at the bottom (Varas,
+Geminard & Vidal, Granular Matter 15 (2013) 801): its half-width h at height y has
+h^2 = 2 kappa (y - y0). ``parabola_fit`` fits that line to the squared half-widths of a cloud
+of points in height bands; its R^2 is 1 for a parabola and 15/16 for a wedge (h linear in y
+over the same heights).
 """
 
 from dataclasses import dataclass
@@ -75,3 +81,47 @@ def knee_fit(x, y, min_side: int = 3) -> Knee:
 def _no_knee(n: int) -> Knee:
     nan = float("nan")
     return Knee(knee=nan, knee_std=nan, slope=nan, plateau=nan, rms=nan, below=n)
+
+
+@dataclass(frozen=True)
+class Parabola:
+    """h^2 = 2 kappa (y - y0) fitted to a zone's half-widths h (about ``axis``) in height bands.
+
+    Attributes:
+        kappa: the parabola's semi-latus rectum [m], h = sqrt(2 kappa (y - y0)); NaN with
+            fewer than ``min_bands`` bands.
+        vertex: y0 [m]. r2: coefficient of determination of the line h^2(y).
+        bands: number of bands with points. height, width: the zone's extent [m].
+    """
+
+    kappa: float
+    vertex: float
+    r2: float
+    bands: int
+    height: float
+    width: float
+
+
+def parabola_fit(x, y, axis: float, band: float, min_bands: int = 3) -> Parabola:
+    """The parabola through the outline of the points (x, y) [m]: in each band of height
+    ``band`` [m], the point farthest from ``axis`` gives a half-width and its height."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    if x.size == 0:
+        return Parabola(np.nan, np.nan, np.nan, 0, 0.0, 0.0)
+    index = np.floor((y - y.min()) / band).astype(np.int64)
+    bands = np.unique(index)
+    half, middle = np.empty(bands.size), np.empty(bands.size)
+    for k, b in enumerate(bands):
+        inside = np.flatnonzero(index == b)
+        far = inside[np.argmax(np.abs(x[inside] - axis))]
+        half[k], middle[k] = abs(x[far] - axis), y[far]
+    extent = dict(height=float(np.ptp(y)), width=float(np.ptp(x)))
+    if bands.size < min_bands:
+        return Parabola(np.nan, np.nan, np.nan, int(bands.size), **extent)
+    slope, intercept = np.polyfit(middle, half**2, 1)
+    fitted = slope * middle + intercept
+    spread = np.sum((half**2 - np.mean(half**2)) ** 2)
+    r2 = 1.0 - np.sum((half**2 - fitted) ** 2) / spread if spread > 0 else np.nan
+    kappa = 0.5 * slope
+    vertex = -intercept / slope if slope != 0 else np.nan
+    return Parabola(float(kappa), float(vertex), float(r2), int(bands.size), **extent)

@@ -71,6 +71,28 @@ def plot_gas(run) -> None:
 
 
 # %% [markdown]
+# The region the gas invades below the initial bed surface (gas fraction above one half), its
+# height above the floor and its width, against the injected volume: the quantities Varas,
+# Vidal and Geminard (Phys. Rev. E 83, 2011) relate.
+
+
+# %%
+def plot_invaded(run) -> None:
+    if run.comm.rank != 0:
+        return
+    import matplotlib.pyplot as plt
+
+    history = read_history(run.out / "history.csv")
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    for key, label in (("invaded_height", "height"), ("invaded_width", "width")):
+        ax.plot(history["gas_injected"] * 1e6, history[key] * 1e3, label=label)
+    ax.set_xlabel("injected gas volume (mL)")
+    ax.set_ylabel("invaded region (mm)")
+    ax.legend(loc="upper left")
+    run.save_png("invaded_region", fig)
+
+
+# %% [markdown]
 # ## The check
 # The gas balance closes: what entered is in the cell or has left through the top, to 5e-5 of
 # the injected volume over the default 3 s run (3e-13 over the quick run's 20 steps, before
@@ -81,6 +103,7 @@ def plot_gas(run) -> None:
 def run_demo(scene, run) -> dict:
     summary = simulate(scene, run)
     plot_gas(run)
+    plot_invaded(run)
     error = summary["gas_volume_balance_error"]
     verdict = "holds" if error < 1e-3 else "FAILS"
     print(

@@ -161,4 +161,6 @@ def test_restart_equals_the_continuous_run(tmp_path):
     assert whole["gas_injected"] > 0 and whole["mean_displacement"] > 0
     for key, value in whole.items():
         if key not in ("timings", "ranks"):
-            assert restarted[key] == value, key
+            assert restarted[key] == value or (
+                value != value and restarted[key] != restarted[key]
+            ), key

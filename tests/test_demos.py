@@ -16,7 +16,7 @@ DEMOS = Path(__file__).resolve().parents[1] / "demos"
 EXPECTED = {
     "air_injection": (
         [],
-        ["snapshot_t0.png", "gas_volumes.png", "fields.xdmf", "grains.xdmf"],
+        ["snapshot_t0.png", "gas_volumes.png", "invaded_region.png", "fields.xdmf", "grains.xdmf"],
         ["gas_volume_balance_error", "invaded_volume", "emission_points", "mean_displacement"],
     ),
     "settling": (
@@ -144,7 +144,7 @@ def test_restart_from_the_last_checkpoint_equals_the_continuous_run(name, tmp_pa
     again = _main(name, tmp_path / "again", *every, "--restart", str(checkpoint))
     for key, value in whole.items():
         if key not in ("timings", "ranks"):
-            assert again[key] == value, key
+            assert again[key] == value or (value != value and again[key] != again[key]), key
     ours, theirs = (read_history(tmp_path / d / "history.csv") for d in ("again", "whole"))
     assert list(ours) == list(theirs)
     for key in theirs:

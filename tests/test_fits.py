@@ -1,4 +1,5 @@
-"""The knee of a rise that levels off (``coupling.fits.knee_fit``), the fluidised bed's u_mf."""
+"""The knee of a rise that levels off (``coupling.fits.knee_fit``), the fluidised bed's u_mf; the
+parabolic outline of a fluidised zone (``coupling.fits.parabola_fit``)."""
 
 import numpy as np
 import pytest
@@ -46,3 +47,38 @@ def test_without_a_plateau_there_is_no_knee():
     assert np.isnan(knee_fit(x[:5], x[:5]).knee)  # too few samples
     with pytest.raises(ValueError, match="x, y"):
         knee_fit(x, x[:5])
+
+
+def _outline(half_width, heights, axis=0.3):
+    """Points on both sides of an outline and a filling of it."""
+    h = half_width(heights)
+    rng = np.random.default_rng(0)
+    inner = rng.uniform(-1, 1, heights.size) * h
+    x = np.concatenate([axis - h, axis + h, axis + inner])
+    return x, np.tile(heights, 3)
+
+
+def test_a_parabolic_outline_gives_its_parabola():
+    """Points on and inside h^2 = 2 kappa (y - y0), kappa = 2 mm, y0 = 5 mm: kappa and y0 to
+    1e-9 and R^2 = 1; a wedge over the same heights (h linear in y) gives R^2 near 15/16."""
+    from coupling.fits import parabola_fit
+
+    kappa, y0 = 2e-3, 5e-3
+    heights = np.linspace(y0, y0 + 0.02, 400)
+    x, y = _outline(lambda y: np.sqrt(2 * kappa * (y - y0)), heights)
+    fit = parabola_fit(x, y, 0.3, 1e-3)
+    assert fit.kappa == pytest.approx(kappa, rel=1e-9)
+    assert fit.vertex == pytest.approx(y0, rel=1e-9)
+    assert fit.r2 == pytest.approx(1.0, abs=1e-12)
+    assert fit.bands == 21 and fit.height == pytest.approx(0.02)  # the top point opens one
+    x, y = _outline(lambda y: 0.5 * (y - y0), heights)
+    wedge = parabola_fit(x, y, 0.3, 1e-3)
+    assert wedge.r2 == pytest.approx(15 / 16, abs=0.01)
+
+
+def test_too_few_bands_give_no_parabola():
+    from coupling.fits import parabola_fit
+
+    fit = parabola_fit([0.0, 1e-3], [0.0, 1e-4], 0.0, 1e-3)
+    assert np.isnan(fit.kappa) and fit.bands == 1
+    assert parabola_fit([], [], 0.0, 1e-3).bands == 0

@@ -1,8 +1,10 @@
-"""Grain displacement: how far the grains moved, how many are fluidised or lifted."""
+"""Grain displacement: how far the grains moved, how many are fluidised or lifted, and the
+shape of the fluidised zone."""
 
 import numpy as np
 
 from coupling.diagnostics.base import Diagnostic
+from coupling.fits import parabola_fit
 from fluid.validation import check
 
 PEAKS = ("fluidised_grains", "fluidised_above_inlet", "lifted_grains")
@@ -12,9 +14,15 @@ class GrainDisplacement(Diagnostic):
     """From the grains' positions at the start of the run: mean and largest displacement (m),
     the grains faster than ``fluidised_speed`` (m/s; all, and ``fluidised_above_inlet`` in the
     middle third of the width), the grains risen by more than ``diameter`` (m), the grain
-    count; in the summary also the displacement over ``diameter`` and the peaks over the run.
-    Removed grains are left out (the survivors are matched by their radii, distinct when
-    drawn at random)."""
+    count; in the summary also the displacement over ``diameter`` and the peaks over the run,
+    and the fluidised zone (``fluidised_zone_*``): on squares two diameters wide, the share of
+    the grains in a square that are fluidised, summed over the steps (a start-up that moves
+    every grain for a few steps weighs little); the squares of the initial bed where it is at
+    least one half are the zone, and the parabola
+    h^2 = 2 kappa (y - y0) through their outline about the middle of the width, in bands two
+    diameters high (``coupling.fits.parabola_fit``), its shape; with its R^2, extent and
+    squares. Removed grains are left out (the survivors are matched by their radii, distinct
+    when drawn at random)."""
 
     name = "grain_displacement"
 
@@ -24,9 +32,30 @@ class GrainDisplacement(Diagnostic):
         self.peak = dict.fromkeys(PEAKS, 0)
         self.x0 = self.r0 = None
         self.current: dict[str, float] = {}
+        self.fluidised_count = self.grain_count = None
 
     def start(self, sim, run) -> None:
         self.x0, self.r0 = sim.state.x.copy(), sim.state.r.copy()
+        self._reset_counts(sim)
+
+    def _reset_counts(self, sim) -> None:
+        shape = self._squares(sim)[1]
+        self.fluidised_count, self.grain_count = np.zeros(shape), np.zeros(shape)
+
+    def _squares(self, sim):
+        """The lower corner of the squares' grid and its shape (the mesh box's plane x-y)."""
+        lo, hi = np.array(sim.scene.mesh.lower[:2]), np.array(sim.scene.mesh.upper[:2])
+        side = 2.0 * self.diameter
+        return lo, tuple(int(n) for n in np.maximum(np.ceil((hi - lo) / side), 1))
+
+    def _count(self, sim, fluidised) -> None:
+        if self.grain_count is None:
+            self._reset_counts(sim)
+        lo, shape = self._squares(sim)
+        cell = np.floor((sim.state.x[:, :2] - lo) / (2.0 * self.diameter)).astype(np.int64)
+        cell = np.clip(cell, 0, np.array(shape) - 1)
+        np.add.at(self.grain_count, (cell[:, 0], cell[:, 1]), 1.0)
+        np.add.at(self.fluidised_count, (cell[:, 0], cell[:, 1]), fluidised.astype(float))
 
     def measures(self, sim) -> dict[str, float]:
         st = sim.state
@@ -37,6 +66,7 @@ class GrainDisplacement(Diagnostic):
         )
         lo, hi = sim.scene.mesh.lower, sim.scene.mesh.upper
         middle = np.abs(st.x[:, 0] - 0.5 * (lo[0] + hi[0])) < (hi[0] - lo[0]) / 6
+        self._fluidised = fluidised if st.n else np.zeros(0, bool)
         return {
             "mean_displacement": float(disp.mean()),
             "max_displacement": float(disp.max()),
@@ -48,6 +78,8 @@ class GrainDisplacement(Diagnostic):
 
     def after_step(self, sim, stats) -> None:
         self.current = self.measures(sim)
+        if sim.state.n:
+            self._count(sim, self._fluidised)
         for key in PEAKS:
             self.peak[key] = max(self.peak[key], self.current[key])
 
@@ -60,12 +92,45 @@ class GrainDisplacement(Diagnostic):
             "mean_displacement_over_diameter": grains["mean_displacement"] / self.diameter,
             **{f"{key}_peak": value for key, value in self.peak.items()},
             "fluidised_speed": self.fluidised_speed,
+            **self.zone_shape(sim),
+        }
+
+    def zone_shape(self, sim) -> dict:
+        lo, _ = self._squares(sim)
+        side = 2.0 * self.diameter
+        if self.grain_count is None:
+            self._reset_counts(sim)
+        seen = self.grain_count > 0
+        share = np.zeros_like(self.grain_count)
+        share[seen] = self.fluidised_count[seen] / self.grain_count[seen]
+        i, j = np.nonzero(share >= 0.5)
+        centres = lo + side * (np.c_[i, j] + 0.5)
+        centres = centres[centres[:, 1] < np.max(self.x0[:, 1] + self.r0)]  # in the bed
+        axis = 0.5 * (sim.scene.mesh.lower[0] + sim.scene.mesh.upper[0])
+        fit = parabola_fit(centres[:, 0], centres[:, 1], axis, side)
+        return {
+            "fluidised_zone_squares": int(centres.shape[0]),
+            "fluidised_zone_kappa": fit.kappa,
+            "fluidised_zone_vertex": fit.vertex,
+            "fluidised_zone_r2": fit.r2,
+            "fluidised_zone_bands": fit.bands,
+            "fluidised_zone_height": fit.height,
+            "fluidised_zone_width": fit.width,
         }
 
     def state(self) -> dict[str, np.ndarray]:
-        return {"x0": self.x0, "r0": self.r0, "peak": np.array([self.peak[k] for k in PEAKS])}
+        none = self.grain_count is None
+        return {
+            "x0": self.x0, "r0": self.r0, "peak": np.array([self.peak[k] for k in PEAKS]),
+            "fluidised_count": np.zeros(0) if none else self.fluidised_count,
+            "grain_count": np.zeros(0) if none else self.grain_count,
+        }  # fmt: skip
 
     def restore(self, arrays) -> None:
         self.x0 = np.array(arrays["x0"], dtype=np.float64)
         self.r0 = np.array(arrays["r0"], dtype=np.float64)
         self.peak = {k: int(v) for k, v in zip(PEAKS, arrays["peak"], strict=True)}
+        self.fluidised_count = self.grain_count = None  # none in the checkpoint: from here
+        if "grain_count" in arrays and np.size(arrays["grain_count"]):
+            self.fluidised_count = np.array(arrays["fluidised_count"], dtype=np.float64)
+            self.grain_count = np.array(arrays["grain_count"], dtype=np.float64)

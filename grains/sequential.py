@@ -10,7 +10,8 @@ rolls on the one it can leave; rolling past the side of a grain, it falls again
 (Visscher & Bolsterli, Nature 239 (1972) 504, with walls and polydisperse radii). A grain
 never overlaps one placed before it (up to round-off, ~1e-15 r): the bed is at rest without
 a single contact impulse's worth of overlap to undo, and it takes O(N h) operations for N
-grains in columns h grains high.
+grains in columns h grains high. A seat holds its own grain, not always the load of those
+seated later: under the contact solver such a bed still compacts a little as it settles.
 
 Grains are kept in vertical bins two largest radii wide, each a linked list of its grains.
 """

@@ -60,6 +60,13 @@ def triangular_bed(across: int, layers: int):
     return x, lo, hi
 
 
+def _deposit_size(across: int, layers: int) -> tuple[float, int]:
+    """A box ``across`` mean diameters wide [m], and as many grains as fill ``layers`` rows of
+    the triangular lattice at a packing fraction of 0.82."""
+    width = 2.0 * RADIUS * across
+    return width, int(0.82 * width * layers * np.sqrt(3.0) * RADIUS / (np.pi * RADIUS**2))
+
+
 def random_bed(across: int, layers: int, seed: int = 0):
     """A gravity deposit (``grains.generation.deposit``) of radii uniform in r (1 +- 0.2), as
     many as fill ``layers`` rows of the triangular lattice at a packing fraction of 0.82, in a
@@ -67,8 +74,7 @@ def random_bed(across: int, layers: int, seed: int = 0):
     from grains import GenerationConfig
     from grains.generation import deposit
 
-    width = 2.0 * RADIUS * across
-    count = int(0.82 * width * layers * np.sqrt(3.0) * RADIUS / (np.pi * RADIUS**2))
+    width, count = _deposit_size(across, layers)
     lo, hi = np.zeros(2), np.array([width, 4.0 * RADIUS * layers + 4 * RADIUS])
     config = GrainsConfig(
         generation=GenerationConfig(
@@ -86,8 +92,7 @@ def sequential_bed(across: int, layers: int, seed: int = 0):
     at rest by construction; (radii, centres, lo, hi, seconds to make it)."""
     from grains.sequential import place
 
-    width = 2.0 * RADIUS * across
-    count = int(0.82 * width * layers * np.sqrt(3.0) * RADIUS / (np.pi * RADIUS**2))
+    width, count = _deposit_size(across, layers)
     rng = np.random.default_rng(seed)
     radii = rng.uniform(0.8 * RADIUS, 1.2 * RADIUS, count)
     c0 = time.perf_counter()

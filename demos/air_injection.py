@@ -54,12 +54,9 @@ from coupling.scenes.air_injection import Case, build_scene, simulate
 
 
 # %%
-def plot_gas(run) -> None:
-    if run.comm.rank != 0:
-        return
+def plot_gas(run, history) -> None:
     import matplotlib.pyplot as plt
 
-    history = read_history(run.out / "history.csv")
     fig, ax = plt.subplots(figsize=(5, 3.2))
     for key, label in (("gas_injected", "injected"), ("gas_in_domain", "in the cell"),
                        ("gas_escaped", "escaped through the top")):  # fmt: skip
@@ -77,12 +74,9 @@ def plot_gas(run) -> None:
 
 
 # %%
-def plot_invaded(run) -> None:
-    if run.comm.rank != 0:
-        return
+def plot_invaded(run, history) -> None:
     import matplotlib.pyplot as plt
 
-    history = read_history(run.out / "history.csv")
     fig, ax = plt.subplots(figsize=(5, 3.2))
     for key, label in (("invaded_height", "height"), ("invaded_width", "width")):
         ax.plot(history["gas_injected"] * 1e6, history[key] * 1e3, label=label)
@@ -102,8 +96,10 @@ def plot_invaded(run) -> None:
 # %%
 def run_demo(scene, run) -> dict:
     summary = simulate(scene, run)
-    plot_gas(run)
-    plot_invaded(run)
+    if run.comm.rank == 0:
+        history = read_history(run.out / "history.csv")
+        plot_gas(run, history)
+        plot_invaded(run, history)
     error = summary["gas_volume_balance_error"]
     verdict = "holds" if error < 1e-3 else "FAILS"
     print(

@@ -112,7 +112,8 @@ def deposit(
     dim = lo.size
     rng = np.random.default_rng(gen.seed)
     radii = draw_radii(gen, rng)
-    if gen.method == "sequential":
+    seated = gen.method == "sequential"
+    if seated:
         if dim != 2:
             raise ValueError("grains.generation.method: 'sequential' is for disks (2D) only")
         from grains.sequential import place
@@ -127,7 +128,6 @@ def deposit(
     walls = Walls.box(lo, hi, open_top=True, material=gen.material)
     g = np.zeros(dim)
     g[-1] = -gravity
-    seated = gen.method == "sequential"
     height = float(x[:, -1].max() - lo[-1])
     # the largest fall of a grain (seated grains: about a diameter while the bed takes its load)
     fall = 2.0 * float(radii.max()) if seated else height

@@ -6,7 +6,7 @@ the floor) under it; on a grain it rolls down that grain's rim, away from its to
 touches a second grain, a side wall or the floor. It rests when its centre lies between the
 centres of its two supports (or on a wall and a grain, or on the floor): the seat of a
 frictionless disk under gravity. Touching a second grain on the same side as the first, it
-rolls on the one it can leave; rolling past the side of a grain, it falls again
+rolls on over the second; rolling past the side of a grain, it falls again
 (Visscher & Bolsterli, Nature 239 (1972) 504, with walls and polydisperse radii). A grain
 never overlaps one placed before it (up to round-off, ~1e-15 r): the bed is at rest without
 a single contact impulse's worth of overlap to undo, and it takes O(N h) operations for N
@@ -33,9 +33,9 @@ def _bin_range(x, reach, x0, width, nbins):
 
 
 @numba.njit(cache=True)
-def _fall(k, cx, cy, r, xy, radii, head, following, x0, width, nbins, rmax, y0, skip):
-    """Where grain k (centre cx, falling from cy) first touches a grain or the floor: (height
-    of its centre, the grain touched or FLOOR)."""
+def _fall(cx, cy, r, xy, radii, head, following, x0, width, nbins, rmax, y0, skip):
+    """Where a grain of radius r (centre cx, falling from cy) first touches a grain or the
+    floor: (height of its centre, the grain touched or FLOOR)."""
     best, hit = y0 + r, FLOOR
     lo, hi = _bin_range(cx, r + rmax, x0, width, nbins)
     for b in range(lo, hi + 1):
@@ -53,10 +53,10 @@ def _fall(k, cx, cy, r, xy, radii, head, following, x0, width, nbins, rmax, y0, 
 
 
 @numba.njit(cache=True)
-def _roll(k, cx, cy, r, j, s, xy, radii, head, following, x0, x1, width, nbins, rmax, y0):
-    """Grain k rolls on grain j's rim in the direction s (+1: towards +x, -1: towards -x),
-    downwards, until the first event: (new cx, new cy, what it touched: a grain, WALL, FLOOR,
-    or NOTHING when it reached the side of j and falls from there)."""
+def _roll(cx, cy, r, j, s, xy, radii, head, following, x0, x1, width, nbins, rmax, y0):
+    """A grain of radius r rolls on grain j's rim in the direction s (+1: towards +x, -1:
+    towards -x), downwards, until the first event: (new cx, new cy, what it touched: a grain,
+    WALL, FLOOR, or NOTHING when it reached the side of j and falls from there)."""
     px, py = xy[j, 0], xy[j, 1]
     big = r + radii[j]
     theta = np.arctan2(cy - py, cx - px)
@@ -124,14 +124,13 @@ def place(radii, drops, x0, x1, y0):
         r = radii[k]
         cx = x0 + r + drops[k] * (x1 - x0 - 2.0 * r)
         cy = np.inf
-        support, other = NOTHING, NOTHING
+        support, left = NOTHING, NOTHING  # left: the grain it last rolled off, not fallen on
         seated = False
         for _ in range(MAX_MOVES):
             if support == NOTHING:
                 cy, support = _fall(
-                    k, cx, cy, r, xy, radii, head, following, x0, width, nbins, rmax, y0, other
+                    cx, cy, r, xy, radii, head, following, x0, width, nbins, rmax, y0, left
                 )
-                other = NOTHING
                 if support == FLOOR:
                     seated = True
                     break
@@ -143,20 +142,20 @@ def place(radii, drops, x0, x1, y0):
             else:  # balanced on top: away from the nearer wall
                 s = 1 if cx - x0 < x1 - cx or (cx - x0 == x1 - cx and k % 2 == 0) else -1
             cx, cy, what = _roll(
-                k, cx, cy, r, j, s, xy, radii, head, following, x0, x1, width, nbins, rmax, y0
+                cx, cy, r, j, s, xy, radii, head, following, x0, x1, width, nbins, rmax, y0
             )
             if what == WALL or what == FLOOR:
                 seated = True
                 break
             if what == NOTHING:  # past the side of j: falls again
-                support, other = NOTHING, j
+                support, left = NOTHING, j
                 continue
             m = what
             if (xy[j, 0] - cx) * (xy[m, 0] - cx) < 0.0:  # between its two supports
                 seated = True
                 break
-            # both supports on one side: it rolls on the one it moves away from the other on
-            support, other = m, j
+            # both supports on one side: it rolls on over the grain it has just touched
+            support = m
         if not seated:
             unseated += 1
         xy[k, 0], xy[k, 1] = cx, cy

@@ -42,3 +42,8 @@ def agree(ours, theirs, rtol, atol) -> bool:
     if theirs != theirs:  # NaN
         return ours != ours
     return abs(ours - theirs) <= atol + rtol * abs(theirs)
+
+
+def identical(ours, theirs) -> bool:
+    """Bit for bit, a NaN equal to a NaN (a summary entry with nothing to fit)."""
+    return agree(ours, theirs, 0.0, 0.0)

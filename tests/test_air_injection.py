@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from rank_agreement import identical
 
 from coupling.cli import make_scene
 from coupling.config_io import SceneError
@@ -161,6 +162,4 @@ def test_restart_equals_the_continuous_run(tmp_path):
     assert whole["gas_injected"] > 0 and whole["mean_displacement"] > 0
     for key, value in whole.items():
         if key not in ("timings", "ranks"):
-            assert restarted[key] == value or (
-                value != value and restarted[key] != restarted[key]
-            ), key
+            assert identical(restarted[key], value), key

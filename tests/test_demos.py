@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rank_agreement import RANK_TOLERANCES, agree
+from rank_agreement import RANK_TOLERANCES, agree, identical
 
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
 
@@ -144,7 +144,7 @@ def test_restart_from_the_last_checkpoint_equals_the_continuous_run(name, tmp_pa
     again = _main(name, tmp_path / "again", *every, "--restart", str(checkpoint))
     for key, value in whole.items():
         if key not in ("timings", "ranks"):
-            assert again[key] == value or (value != value and again[key] != again[key]), key
+            assert identical(again[key], value), key
     ours, theirs = (read_history(tmp_path / d / "history.csv") for d in ("again", "whole"))
     assert list(ours) == list(theirs)
     for key in theirs:

@@ -159,6 +159,8 @@ class Scene:
         if self.grains is not None and self.dim != 2:
             method = self.grains.generation.method
             check("grains.generation.method", method == "gravity", "'gravity' in 3D", method)
+        if self.grains is not None and self.grains.plates.active:
+            _check_plates(self)
         _check_between_sections(self)
 
     @property
@@ -184,6 +186,20 @@ def _mesh_boundary_names(mesh) -> set[str] | None:
         return None
     names = {"bottom", "top", "left", "right"} | ({"back", "front"} if mesh.dim == 3 else set())
     return names | set(mesh.inlet_names)
+
+
+def _check_plates(scene: "Scene") -> None:
+    """Plate friction is for the disks of a 2D Hele-Shaw cell with a gap, the fluid's own."""
+    plates = scene.grains.plates
+    check("grains.plates.friction", scene.dim == 2, "0 in 3D (the plates of a 2D Hele-Shaw cell)",
+          plates.friction)  # fmt: skip
+    check("grains.plates.gap", plates.gap is not None, "> 0 m when grains.plates.friction > 0",
+          plates.gap)  # fmt: skip
+    if scene.coupling is not None:
+        cell = scene.coupling.hele_shaw_gap
+        check("grains.plates.gap", plates.gap == cell,
+              f"equal to coupling.hele_shaw_gap = {cell!r} (the fluid's Hele-Shaw gap)",
+              plates.gap)  # fmt: skip
 
 
 def _check_between_sections(scene: "Scene") -> None:

@@ -14,6 +14,7 @@ from grains.config import (
     GenerationConfig,
     GrainsConfig,
     Material,
+    PlatesConfig,
 )
 from grains.generation import Deposit, deposit
 from grains.solver import Contacts, GrainSolver, StepStats
@@ -31,6 +32,7 @@ __all__ = [
     "GrainState",
     "GrainsConfig",
     "Material",
+    "PlatesConfig",
     "StepStats",
     "Walls",
     "deposit",

@@ -3,12 +3,13 @@
 A bed file (HDF5) holds the settled grains (centres ``x`` [m], radii ``r`` [m], ``material``)
 and, as a JSON attribute, the settings that made them, flat: ``dim``, ``box.lower``,
 ``box.upper`` [m], ``gravity`` [m/s^2] and every field of ``grains.generation`` (the file's
-own name aside), ``grains.contact`` and the generated material. A run that finds the file
-reads it, after checking those settings against its own (``BedFileError`` names those that
-differ); a run that does not find it makes the deposit and writes the file under a temporary
-name, then links it into place, so that a reader sees all of it or none and an existing file is
-never replaced. The Gauss-Seidel settings of the deposit are recorded (``made_with``), not
-checked: a run may solve its contacts otherwise than the deposit did.
+own name aside), ``grains.contact``, ``grains.plates`` and the generated material. A run
+that finds the file reads it, after checking those settings against its own
+(``BedFileError`` names those that differ); a run that does not find it makes the deposit and
+writes the file under a temporary name, then links it into place, so that a reader sees all of
+it or none and an existing file is never replaced. The Gauss-Seidel settings of the deposit are
+recorded (``made_with``), not checked: a run may solve its contacts otherwise than the deposit
+did.
 """
 
 import dataclasses
@@ -17,6 +18,8 @@ import os
 from pathlib import Path
 
 import numpy as np
+
+from grains.config import PlatesConfig
 
 #: the HDF5 attribute that marks a bed file, and its layout's version
 FORMAT = "sparge bed file 1"
@@ -39,6 +42,7 @@ def bed_settings(config, lower, upper, gravity) -> dict:
     }
     settings |= {f"grains.generation.{k}": v for k, v in generation.items()}
     settings |= {f"grains.contact.{k}": v for k, v in dataclasses.asdict(config.contact).items()}
+    settings |= {f"grains.plates.{k}": v for k, v in dataclasses.asdict(config.plates).items()}
     material = config.materials[config.generation.material]
     settings |= {f"grains.material.{k}": v for k, v in dataclasses.asdict(material).items()}
     return json.loads(json.dumps(settings))  # tuples as lists, as the file has them
@@ -93,6 +97,9 @@ def _read(path, settings: dict, arrays: bool = False):
             stored = json.loads(file.attrs["settings"])
             # a file that records no deposit method holds a gravity deposit
             stored.setdefault("grains.generation.method", "gravity")
+            # nor plate friction: a bed deposited without it
+            for key, value in dataclasses.asdict(PlatesConfig()).items():
+                stored.setdefault(f"grains.plates.{key}", value)
             _compare(path, stored, settings)
             if not arrays:
                 return None

@@ -100,6 +100,36 @@ class GaussSeidelConfig:
 
 
 @dataclass(frozen=True)
+class PlatesConfig:
+    """Friction of the grains on the two plates of a Hele-Shaw cell (disks only).
+
+    Attributes:
+        friction: Coulomb coefficient mu_p of a grain on each plate, >= 0; 0: no plate friction.
+        janssen: K > 0, the plates' normal stress over the grains' mean in-plane stress
+            (Janssen's redirection coefficient; ``grains.gauss_seidel``, "Hele-Shaw plates").
+        gap: b, the distance between the plates [m], > 0; needed when ``friction`` > 0 (in a
+            coupled scene, equal to ``coupling.hele_shaw_gap``).
+
+    Each grain spans the gap and touches both plates; the plates are at rest. A bed between
+    plates carries its weight to them over the Janssen length b / (mu_p K).
+    """
+
+    friction: float = 0.0
+    janssen: float = 1.0
+    gap: float | None = None
+
+    def __post_init__(self):
+        _check("friction", self.friction >= 0, ">= 0", self.friction)
+        _check("janssen", self.janssen > 0, "> 0", self.janssen)
+        if self.gap is not None:
+            _check("gap", self.gap > 0, "> 0 m or None", self.gap)
+
+    @property
+    def active(self) -> bool:
+        return self.friction > 0
+
+
+@dataclass(frozen=True)
 class GenerationConfig:
     """A seeded polydisperse packing made by deposition (``grains.generation.deposit``).
 
@@ -147,6 +177,7 @@ class GrainsConfig:
     contact: ContactConfig = field(default_factory=ContactConfig)
     gauss_seidel: GaussSeidelConfig = field(default_factory=GaussSeidelConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
+    plates: PlatesConfig = field(default_factory=PlatesConfig)
 
     def __post_init__(self):
         _check("materials", len(self.materials) >= 1, "at least one material", self.materials)

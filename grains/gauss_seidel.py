@@ -39,6 +39,26 @@ give them a better start, and the full sweeps that measure the residual are neve
 so the stopping rule is the one of omega = 1. Returns (sweeps, residual of the last full
 sweep, local solves, CG iterations).
 
+Hele-Shaw plates (disks, ``gauss_seidel_plates_2d``): each grain also rubs on the two plates
+that bound the cell, a Coulomb friction with its own cone. Its normal force on each plate
+follows Janssen's redirection of the in-plane load: N = K sigma_m A / b, with sigma_m A =
+(r / 2) sum_c f_n (the grain's mean in-plane stress times its area, from its contacts' normal
+forces f_n), K the Janssen coefficient and b the gap. So the grain's plate impulse q (a vector
+in the plane, on the grain) obeys |q| <= 2 mu_p N dt = ``plate`` sum_c pn, with ``plate`` =
+mu_p K r / b, and its local solve (the limit frozen at the current pn) is
+
+  q <- proj_{|q| <= plate sum_c pn} (q - m v)        (stick: v = 0, or slide against v)
+
+A sweep over the grains follows every full sweep over the contacts and every sweep over the
+loaded ones, and its largest velocity change enters the residual: the stopping rule holds for
+the plates as for the contacts. With plates there is no normal correction (step 1 below): it
+solves the loads with the plate impulses frozen, and the next plate sweep undoes it (a
+30-grain column sliding down: still 1.6e-4 m/s after 5,000 sweeps with it, 1e-6 m/s in 446
+without). Nor is it needed where the plates hold the bed: they carry a
+load to the walls within a Janssen length b / (mu_p K), so the sweeps need not carry it
+through the bed (a 400-layer seated bed at mu_p K = 0.3: 2,865 sweeps from zero impulses,
+then 1 a step; docs/performance.md, "Plate friction").
+
 The local solve is written out inside the sweep loops: as a separate numba function it was
 not inlined, and each call passed both arrays as 17 words on the stack (the same bits written
 out; A/B sweep rates on the loaded 2-core machine: +17 % to +30 % in one run, within noise in
@@ -592,7 +612,47 @@ def _normal_start_2d(B, C, ci, cj, active, count):
 
 
 @numba.njit(cache=True)
-def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation):
+def _plate_sweep(B, C, ci, cj, plate, Q, load):
+    """One local solve of each grain's friction against the Hele-Shaw plates (disks; see the
+    module docstring); the largest change of a grain's velocity [m/s]. ``plate[b]``: the
+    grain's limit per unit of in-plane normal impulse (0: none, walls and fixed grains);
+    ``Q[b]``: its plate impulse [N s]; ``load``: work array (bodies)."""
+    load[:] = 0.0
+    for k in range(C.shape[0]):
+        load[ci[k]] += C[k, 6]
+        load[cj[k]] += C[k, 6]
+    res = 0.0
+    for b in range(plate.shape[0]):
+        c = plate[b]
+        if c == 0.0:
+            continue
+        w = B[b, 3]
+        qx0 = Q[b, 0]
+        qy0 = Q[b, 1]
+        qx = qx0 - B[b, 0] / w
+        qy = qy0 - B[b, 1] / w
+        lim = c * load[b]
+        size = np.sqrt(qx * qx + qy * qy)
+        if size > lim:
+            f = lim / size
+            qx *= f
+            qy *= f
+        dqx = qx - qx0
+        dqy = qy - qy0
+        if dqx == 0.0 and dqy == 0.0:
+            continue
+        Q[b, 0] = qx
+        Q[b, 1] = qy
+        B[b, 0] += w * dqx
+        B[b, 1] += w * dqy
+        du = w * np.sqrt(dqx * dqx + dqy * dqy)
+        if du > res:
+            res = du
+    return res
+
+
+@numba.njit(cache=True)
+def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation, plate, Q):
     nc = C.shape[0]
     col_mn = dim + 1
     col_pn = dim + 4
@@ -606,9 +666,13 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation):
     solves = 0
     cg = 0
     res = 0.0
-    use_cg = True
+    use_cg = plate.shape[0] == 0  # with plates, none (the module docstring)
+    plates = plate.shape[0] > 0
+    load = np.zeros(plate.shape[0])
     while sweeps < max_iter:
         res = _sweep(B, C, ci, cj, dim, everything, nc)
+        if plates:
+            res = max(res, _plate_sweep(B, C, ci, cj, plate, Q, load))
         sweeps += 1
         solves += nc
         if res < tol or sweeps >= max_iter:
@@ -646,6 +710,8 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation):
             if sweeps >= max_iter:
                 break
             sub = _sweep_relaxed(B, C, ci, cj, dim, active, count, relax)
+            if plates:
+                sub = max(sub, _plate_sweep(B, C, ci, cj, plate, Q, load))
             sweeps += 1
             solves += count
             # a relaxed change is omega times the plain step: stop where that is below tol
@@ -659,7 +725,20 @@ def gauss_seidel_2d(B, C, ci, cj, tol, max_iter, relaxation=1.0):
     """Warm start from the impulses in ``C``, then sweep (see the module docstring);
     ``relaxation``: omega of the sweeps over the loaded contacts."""
     warm_start(B, C, ci, cj)
-    return _iterate(B, C, ci, cj, tol, max_iter, 2, relaxation)
+    return _iterate(B, C, ci, cj, tol, max_iter, 2, relaxation, np.zeros(0), np.zeros((0, 2)))
+
+
+@numba.njit(cache=True)
+def gauss_seidel_plates_2d(B, C, ci, cj, tol, max_iter, relaxation, plate, Q):
+    """``gauss_seidel_2d`` with each grain's friction against the Hele-Shaw plates:
+    ``plate[b]`` [-] its limit per unit of in-plane normal impulse, ``Q[b]`` [N s] its plate
+    impulse (the previous step's on entry, a warm start; this step's on return)."""
+    warm_start(B, C, ci, cj)
+    for b in range(plate.shape[0]):
+        if plate[b] != 0.0:
+            B[b, 0] += B[b, 3] * Q[b, 0]
+            B[b, 1] += B[b, 3] * Q[b, 1]
+    return _iterate(B, C, ci, cj, tol, max_iter, 2, relaxation, plate, Q)
 
 
 @numba.njit(cache=True)
@@ -667,4 +746,4 @@ def gauss_seidel_3d(B, C, ci, cj, tol, max_iter, relaxation=1.0):
     """Warm start from the impulses in ``C``, then sweep (see the module docstring);
     ``relaxation`` has no effect on spheres (plain sweeps)."""
     warm_start(B, C, ci, cj)
-    return _iterate(B, C, ci, cj, tol, max_iter, 3, relaxation)
+    return _iterate(B, C, ci, cj, tol, max_iter, 3, relaxation, np.zeros(0), np.zeros((0, 2)))

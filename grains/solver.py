@@ -13,7 +13,13 @@ from types import SimpleNamespace
 import numpy as np
 
 from grains.config import GrainsConfig
-from grains.gauss_seidel import BODY_COLUMNS, CONTACT_COLUMNS, gauss_seidel_2d, gauss_seidel_3d
+from grains.gauss_seidel import (
+    BODY_COLUMNS,
+    CONTACT_COLUMNS,
+    gauss_seidel_2d,
+    gauss_seidel_3d,
+    gauss_seidel_plates_2d,
+)
 from grains.kernels import finish_step, pack_and_geometry, prepare_step, transfer_impulses
 from grains.neighbours import PAIR, cell_sort, facet_cells, find_candidates, make_grid
 from grains.state import GrainState
@@ -93,6 +99,18 @@ class GrainSolver:
             if mats.size and (mats.min() < 0 or mats.max() >= nmat):
                 raise ValueError(f"{name}: must be in [0, {nmat}) (got {mats.min()}..{mats.max()})")
         self.friction = config.friction_matrix()
+        plates = config.plates
+        if plates.active and self.dim != 2:
+            raise ValueError(
+                f"plates.friction: must be 0 for spheres (plates bound a 2D Hele-Shaw cell of "
+                f"disks; got {plates.friction!r})"
+            )
+        if plates.active and plates.gap is None:
+            raise ValueError(
+                f"plates.gap: must be > 0 m when plates.friction > 0 (got {plates.gap!r})"
+            )
+        #: plate impulses [N s] of the last step, (n, 2) in the caller's order (None: no plates)
+        self.plate_impulse = np.zeros((state.n, 2)) if plates.active else None
         alert = config.contact.alert_distance
         if alert is None:  # half the smallest radius (no grain left: nothing to detect)
             alert = 0.5 * float(state.r.min()) if state.n else 0.0
@@ -269,12 +287,20 @@ class GrainSolver:
             walls.facets, walls.planes, dt, self._C, self._gap,
         )  # fmt: skip
         t3, c3 = time.perf_counter(), time.thread_time()
-        sweep = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
         tolerance = self.step_tolerance(dt)
-        iterations, residual, solves, cg_iterations = sweep(
-            self._B, self._C, self._ci, self._cj, tolerance, self.max_iterations,
-            self.relaxation,
-        )  # fmt: skip
+        if self.plate_impulse is not None:
+            plate, Q = self._plate_rows()
+            iterations, residual, solves, cg_iterations = gauss_seidel_plates_2d(
+                self._B, self._C, self._ci, self._cj, tolerance, self.max_iterations,
+                self.relaxation, plate, Q,
+            )  # fmt: skip
+            self.plate_impulse[self.order] = Q[:n]
+        else:
+            sweep = gauss_seidel_2d if dim == 2 else gauss_seidel_3d
+            iterations, residual, solves, cg_iterations = sweep(
+                self._B, self._C, self._ci, self._cj, tolerance, self.max_iterations,
+                self.relaxation,
+            )  # fmt: skip
         t4, c4 = time.perf_counter(), time.thread_time()
         active = finish_step(
             self.order, st.r, self._B, st.v, omega, st.x, st.angle if dim == 2 else self._empty1,
@@ -306,6 +332,25 @@ class GrainSolver:
             cpu_time_gauss_seidel=c4 - c3,
             tolerance=float(tolerance),
         )
+
+    def _plate_rows(self):
+        """Per body row: the plate limit per unit of in-plane normal impulse, mu_p K r / b
+        (0 for walls and fixed grains), and the plate impulses of the last step."""
+        n, nb = self.state.n, self._B.shape[0]
+        plates = self.config.plates
+        plate = np.zeros(nb)
+        free = ~self.state.fixed[self.order]
+        plate[:n] = np.where(free, plates.friction * plates.janssen * self._rs / plates.gap, 0.0)
+        Q = np.zeros((nb, 2))
+        Q[:n] = self.plate_impulse[self.order]
+        return plate, Q
+
+    def plate_forces(self, dt: float) -> np.ndarray:
+        """(n, 2) force [N] of the plates on each grain over the last step of ``dt`` s
+        (zeros without plate friction)."""
+        if self.plate_impulse is None:
+            return np.zeros((self.state.n, self.dim))
+        return self.plate_impulse / dt
 
     def step_tolerance(self, dt: float) -> float:
         """The Gauss-Seidel stopping tolerance of a step of ``dt`` s [m/s]: ``tolerance``, or
@@ -362,7 +407,7 @@ class GrainSolver:
             "x_ref": self._x_ref.copy(),
             "wall_facets_ref": self._walls_ref[0].copy(),
             "wall_planes_ref": self._walls_ref[1].copy(),
-        }
+        } | ({} if self.plate_impulse is None else {"plate_impulse": self.plate_impulse.copy()})
 
     def restore(self, data: dict[str, np.ndarray]) -> None:
         """Load what ``checkpoint`` returned (with the state and walls of the same instant)."""
@@ -380,3 +425,5 @@ class GrainSolver:
         self._gap = np.zeros(self._ci.size)
         self._x_ref = np.array(data["x_ref"], np.float64)
         self._walls_ref = (np.array(data["wall_facets_ref"]), np.array(data["wall_planes_ref"]))
+        if self.plate_impulse is not None and "plate_impulse" in data:
+            self.plate_impulse = np.array(data["plate_impulse"], np.float64)

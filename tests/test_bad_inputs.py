@@ -57,6 +57,12 @@ BAD = [
     ("air_injection", ["fluid.time.cfl_target=0"], "fluid.time.cfl_target"),
     ("air_injection", ["grains.gauss_seidel.tolerance=0"], "grains.gauss_seidel.tolerance"),
     ("air_injection", ["grains.contact.friction=-1"], "grains.contact.friction"),
+    ("air_injection", ["case.plate_friction=-0.1"], "case.plate_friction"),
+    ("air_injection", ["case.janssen=0"], "case.janssen"),
+    ("air_injection", ["grains.plates.friction=-1"], "grains.plates.friction"),
+    ("air_injection", ["grains.plates.janssen=-1"], "grains.plates.janssen"),
+    ("air_injection", ["grains.plates.friction=0.3"], "grains.plates.gap"),
+    ("air_injection", ["case.plate_friction=0.3", "grains.plates.gap=0.001"], "grains.plates.gap"),
     ("air_injection", ["output.history_every=0"], "output.history_every"),
     ("air_injection", ["mesh.cell_size=1.0"], "mesh.cell_size"),
     ("air_injection", ["mesh.size=[0.06]"], "mesh.size"),
@@ -78,6 +84,11 @@ BAD = [
     ("settling", ['case.undisturbed_velocity="yes"'], "case.undisturbed_velocity"),
     ("settling", ["coupling.self_disturbance_width=0"], "coupling.self_disturbance_width"),
     ("fluidized_bed", ["case.dim=1"], "case.dim"),
+    (
+        "fluidized_bed",
+        ["case.dim=3", "grains.plates.friction=0.3", "grains.plates.gap=0.01"],
+        "grains.plates.friction",
+    ),
     ("fluidized_bed", ["case.width=0"], "case.width"),
     ("fluidized_bed", ["case.height=0"], "case.height"),
     ("fluidized_bed", ["case.bed_height=0.05"], "case.bed_height"),
@@ -111,6 +122,7 @@ BAD = [
     ("column_collapse", ["case.grain_radius=0.02"], "case.grain_radius"),
     ("column_collapse", ["case.friction=-1"], "case.friction"),
     ("column_collapse", ["case.density=0"], "case.density"),
+    ("column_collapse", ["grains.plates.friction=0.3"], "grains.plates.gap"),
 ]
 
 

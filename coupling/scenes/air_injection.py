@@ -63,6 +63,7 @@ from grains.config import (
     GenerationConfig,
     GrainsConfig,
     Material,
+    PlatesConfig,
 )
 
 #: preset name -> values of every Case field left at None
@@ -150,6 +151,10 @@ class Case:
     deposit: how the bed is made (``grains.generation.method``): "gravity" (from a loose
         lattice) in the default and fine presets, "sequential" (grains seated one by one,
         then settled) in the paper preset, whose gravity deposit takes hours.
+    plate_friction: Coulomb friction of the grains on the cell's two plates, >= 0 (0: none;
+        ``grains.PlatesConfig``); janssen: the plates' normal stress over the grains' mean
+        in-plane stress, > 0. The plates then hold the bed over a Janssen length
+        gap / (plate_friction janssen), in the deposit as in the run.
     """
 
     preset: Literal["default", "fine", "paper"] = "default"
@@ -179,6 +184,8 @@ class Case:
     bed_file: str | None = None
     contact_sweeps: int | None = None
     deposit: Literal["gravity", "sequential"] | None = None
+    plate_friction: float = 0.0
+    janssen: float = 1.0
 
     def __post_init__(self):
         check("preset", self.preset in PRESETS, f"one of {sorted(PRESETS)}", self.preset)
@@ -226,6 +233,8 @@ class Case:
         check("gas_density", self.gas_density < self.liquid_density,
               f"< liquid_density = {self.liquid_density!r} kg/m^3", self.gas_density)  # fmt: skip
         check("friction", self.friction >= 0, ">= 0", self.friction)
+        check("plate_friction", self.plate_friction >= 0, ">= 0", self.plate_friction)
+        check("janssen", self.janssen > 0, "> 0", self.janssen)
         check("substeps", self.substeps >= 1, ">= 1", self.substeps)
         check("snapshots", self.snapshots >= 1, ">= 1", self.snapshots)
         if v["drag_voidage"] not in VOIDAGES_2D:
@@ -337,6 +346,11 @@ def build_scene(case: Case, quick: bool) -> Scene:
             seed=c.seed,
             bed_file=c.bed_file,
             method=c.deposit,
+        ),
+        plates=PlatesConfig(
+            friction=c.plate_friction,
+            janssen=c.janssen,
+            gap=c.gap if c.plate_friction > 0 else None,
         ),
     )
     steps = max(1, round(c.t_end / c.dt))

@@ -202,7 +202,10 @@ def demo_main(
     """Parse the common command line, build the scene, run it, write its outputs.
 
     Returns the summary (None with ``--print-scene``). A bad scene value ends the program on
-    every rank with exit status 2 and one message naming the field, before any work. ``comm``
+    every rank with exit status 2 and one message naming the field, before any work. A run
+    that stops early (``summary["failure"]``: a fluid step that fails at its smallest dt)
+    writes its outputs up to there; from the command line (``argv`` None) it then exits with
+    status 1. ``comm``
     (default COMM_WORLD) is the communicator of the run: COMM_SELF runs it serially on each rank.
     In a notebook the kernel's command line is not the demo's: ``argv`` defaults to the words
     of the environment variable ``SPARGE_ARGS`` (none when unset; ``SPARGE_ARGS=--quick
@@ -272,8 +275,13 @@ def demo_main(
     if run.restart_from is not None:
         log.warning("--restart: this demo does not step through CoupledSimulation.run: ignored")
     rate.summarise()
+    failure = summary.get("failure") or ""
     if comm.rank == 0:
-        print(f"sparge: {scene.name} finished; outputs in {run.out.resolve()}")
+        done = f"stopped early ({failure})" if failure else "finished"
+        print(f"sparge: {scene.name} {done}; outputs in {run.out.resolve()}",
+              file=sys.stderr if failure else sys.stdout)  # fmt: skip
+    if failure and argv is None:  # the command line's exit status says so
+        raise SystemExit(1)
     return summary
 
 

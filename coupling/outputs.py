@@ -91,7 +91,10 @@ class History:
 
 
 def read_history(path: str | Path) -> dict[str, np.ndarray]:
-    """history.csv as one float array per column (a last row cut short by a kill is left out)."""
+    """history.csv as one float array per column (a last row cut short by a kill is left out);
+    {} for a run that stopped before its first row (no file)."""
+    if not Path(path).exists():
+        return {}
     text = Path(path).read_text()
     if not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]

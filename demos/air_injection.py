@@ -96,8 +96,8 @@ def plot_invaded(run, history) -> None:
 # %%
 def run_demo(scene, run) -> dict:
     summary = simulate(scene, run)
-    if run.comm.rank == 0:
-        history = read_history(run.out / "history.csv")
+    history = read_history(run.out / "history.csv") if run.comm.rank == 0 else {}
+    if history:  # none when the run stopped at its first step
         plot_gas(run, history)
         plot_invaded(run, history)
     error = summary["gas_volume_balance_error"]

@@ -39,6 +39,8 @@ def plot_spreading(run, case) -> None:
     import matplotlib.pyplot as plt
 
     history = read_history(run.out / "history.csv")
+    if not history:  # the run stopped at its first step
+        return
     fig, ax = plt.subplots(figsize=(5, 3.2))
     ax.plot(history["t"], history["front"] / case.width, label="front / L0")
     ax.plot(history["t"], history["height"] / case.width, label="height / L0")

@@ -60,6 +60,8 @@ def plot_velocity(run, v_t: float) -> None:
     import matplotlib.pyplot as plt
 
     history = read_history(run.out / "history.csv")
+    if not history:  # the run stopped at its first step
+        return
     fig, ax = plt.subplots(figsize=(5, 3.2))
     ax.plot(history["t"], -history["grain_mean_vy"], label="mean grain settling velocity")
     ax.axhline(v_t, color="k", ls="--", label="drag law, one isolated grain")

@@ -104,6 +104,22 @@ def test_a_two_rank_run_logs_each_message_once(tmp_path, two_ranks):
     assert parallel.count("contacts: Gauss-Seidel") == serial.count("contacts: Gauss-Seidel") > 0
 
 
+def test_a_run_that_stops_at_its_first_step_says_so(tmp_path):
+    """A fluid step that fails at its smallest dt at the first step (a flow rate 1e4 times the
+    default's): the outputs up to there, status "failed" with the reason, exit status 1, one
+    "stopped early" line and no traceback (the plots of an empty history are skipped)."""
+    out = tmp_path / "stopped"
+    command = [sys.executable, str(DEMOS / "air_injection.py"), "--quick", "--out", str(out),
+               "--set", "case.flow_rate=1000.0"]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 1, done.stderr[-3000:]
+    assert "Traceback" not in done.stderr, done.stderr[-3000:]
+    assert "sparge: air_injection stopped early (fluid: Newton failed" in done.stderr
+    status = json.loads((out / "status.json").read_text())
+    assert status["state"] == "failed" and "Newton failed at step 1" in status["reason"]
+    assert (out / "summary.json").exists()
+
+
 #: demo -> (its quick run's checkpoint period, in steps: the last checkpoint before t_end)
 CHECKPOINT_EVERY = {
     "air_injection": 7,

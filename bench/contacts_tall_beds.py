@@ -12,7 +12,11 @@ the bed's weight and the largest grain speed.
 
     python bench/contacts_tall_beds.py [--quick] [--layers 10,25,50,100,200,400]
         [--random-layers 10,25,50,100] [--across 20] [--steps 20] [--tolerance T]
-        [--max-sweeps N] [--no-migflow] [--out PATH]
+        [--max-sweeps N] [--no-migflow] [--plates MU,K,GAP] [--out PATH]
+
+``--plates 0.3,1,2.4``: the beds between Hele-Shaw plates (``grains.PlatesConfig``: friction
+0.3, Janssen coefficient 1, a gap of 2.4 radii), no MigFlow; the JSON then also records the
+walls' and the plates' share of the weight (contacts_tall_beds_plates.json).
 
 The random beds are gravity deposits of radii r (1 +- 0.2) in the same box (the first step of
 each starts from zero impulses, as a scene's first step does). MigFlow 1.4's scontact runs the
@@ -21,6 +25,7 @@ tolerance the distance tolerance x dt (the same stopping rule: bench/grains_step
 """
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -35,7 +40,15 @@ try:
 except ImportError:
     pass
 
-from grains import ContactConfig, GaussSeidelConfig, GrainsConfig, GrainSolver, GrainState, Walls
+from grains import (
+    ContactConfig,
+    GaussSeidelConfig,
+    GrainsConfig,
+    GrainSolver,
+    GrainState,
+    PlatesConfig,
+    Walls,
+)
 
 HERE = Path(__file__).resolve().parent
 RADIUS = 5e-4  # m
@@ -137,7 +150,7 @@ def run_migflow(python, x, radii, lo, hi, steps: int, tolerance: float) -> dict:
 
 
 def run(layers: int, across: int, steps: int, gauss_seidel: GaussSeidelConfig,
-        kind: str = "lattice", migflow=None) -> dict:  # fmt: skip
+        kind: str = "lattice", migflow=None, plates=None) -> dict:  # fmt: skip
     made = 0.0
     if kind == "lattice":
         x, lo, hi = triangular_bed(across, layers)
@@ -150,6 +163,7 @@ def run(layers: int, across: int, steps: int, gauss_seidel: GaussSeidelConfig,
     config = GrainsConfig(
         contact=ContactConfig(friction=FRICTION, alert_distance=0.5 * RADIUS),
         gauss_seidel=gauss_seidel,
+        plates=plates or PlatesConfig(),
     )
     walls = Walls.box(lo, hi)
     solver = GrainSolver(state, config, walls, gravity=np.array([0.0, -9.81]))
@@ -163,6 +177,8 @@ def run(layers: int, across: int, steps: int, gauss_seidel: GaussSeidelConfig,
     weight = float(state.m.sum() * 9.81)
     floor = int(np.flatnonzero(walls.tag == 2)[0])
     floor_force = float(-solver.wall_impulses()[floor, 1] / DT)  # the grains push down
+    walls_force = float(-solver.wall_impulses()[:, 1].sum() / DT)
+    plates_force = float(solver.plate_forces(DT)[:, 1].sum())
     baseline = {"skipped": "no MigFlow venv (--no-migflow, or its setup failed)"}
     if migflow is not None:
         baseline = run_migflow(migflow, x, radii, lo, hi, steps, gauss_seidel.tolerance)
@@ -190,6 +206,8 @@ def run(layers: int, across: int, steps: int, gauss_seidel: GaussSeidelConfig,
             "cpu_time_per_step_s": float(np.median(a[1:, 5])),
         },
         "floor_force_over_weight": floor_force / weight,
+        "walls_and_plates_force_over_weight": (walls_force + plates_force) / weight,
+        "plates_force_over_weight": plates_force / weight,
         "max_speed_m_per_s": float(np.linalg.norm(state.v, axis=1).max()),
     }
 
@@ -210,7 +228,18 @@ def main():
     parser.add_argument("--quick", action="store_true", help="10 and 50 layers, 5 steps")
     parser.add_argument("--no-migflow", action="store_true", help="without MigFlow's baseline")
     parser.add_argument("--out", default=None)
+    parser.add_argument(
+        "--plates", default=None, metavar="MU,K,GAP",
+        help="Hele-Shaw plates: friction mu_p, Janssen K, gap in grain radii (no MigFlow)",
+    )  # fmt: skip
     args = parser.parse_args()
+    plates = None
+    if args.plates:
+        mu_p, janssen, gap = (float(v) for v in args.plates.split(","))
+        plates = PlatesConfig(friction=mu_p, janssen=janssen, gap=gap * RADIUS)
+        migflow_wanted = False
+    else:
+        migflow_wanted = not args.no_migflow
     if args.quick:
         args.layers, args.random_layers, args.steps = "10,50", "10", 5
         args.sequential_layers = "10,50"
@@ -219,7 +248,7 @@ def main():
         tolerance=args.tolerance or defaults.tolerance,
         max_iterations=args.max_sweeps or defaults.max_iterations,
     )
-    migflow, why = (None, "--no-migflow") if args.no_migflow else migflow_python()
+    migflow, why = (None, "--no-migflow or --plates") if not migflow_wanted else migflow_python()
     if migflow is None:
         print(f"MigFlow skipped: {why}")
     run(3, args.across, 2, gauss_seidel)  # numba's cache loaded outside the timings
@@ -229,12 +258,16 @@ def main():
                "sequential": args.sequential_layers}  # fmt: skip
     for kind, values in heights.items():
         for layers in (int(v) for v in values.split(",") if v):
-            results.append(run(layers, args.across, args.steps, gauss_seidel, kind, migflow))
+            results.append(
+                run(layers, args.across, args.steps, gauss_seidel, kind, migflow, plates)
+            )
             r = results[-1]
             first, warm = r["first_step"], r["warm_steps"]
             print(f"{kind} {layers:4d} layers, {r['grains']:5d} grains, made in "
                   f"{r['seconds_to_make']:.0f} s: first step {first}, warm {warm}, floor/weight "
-                  f"{r['floor_force_over_weight']:.5f}, max speed {r['max_speed_m_per_s']:.2e}",
+                  f"{r['floor_force_over_weight']:.5f} (walls and plates "
+                  f"{r['walls_and_plates_force_over_weight']:.5f}), max speed "
+                  f"{r['max_speed_m_per_s']:.2e}",
                   flush=True)  # fmt: skip
     record = run_header("contacts_tall_beds", args.quick) | {
         "scene": __doc__.split("\n\n")[1].replace("\n", " "),
@@ -242,10 +275,12 @@ def main():
         "across": args.across,
         "tolerance_m_per_s": gauss_seidel.tolerance,
         "max_sweeps": gauss_seidel.max_iterations,
+        "plates": None if plates is None else dataclasses.asdict(plates),
         "load_before": load, "load_after": os.getloadavg()[0],
         "results": results,
     }  # fmt: skip
-    path = results_path("contacts_tall_beds.json", args.quick, args.out)
+    name = "contacts_tall_beds_plates.json" if plates else "contacts_tall_beds.json"
+    path = results_path(name, args.quick, args.out)
     path.write_text(json.dumps(record, indent=2) + "\n")
     print(f"written {path}")
 

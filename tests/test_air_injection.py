@@ -30,9 +30,16 @@ def test_presets_resolve_and_paper_values():
     s = scene("case.preset=paper", "case.flow_rate=2.0", quick=False)
     assert s.case.flow_rate == 2.0 and s.case.radius == pytest.approx(0.495e-4)
     inlet = s.fluid.boundaries["inlet"]
-    assert inlet.unit == "L/min" and inlet.depth == s.case.gap and inlet.phase == "air"
-    # 0.2 L/min through a 2 mm gap: 3.33e-6 m^3/s / 2e-3 m per unit depth
-    assert s.fluid.boundaries["inlet"].volume_rate == pytest.approx(2.0e-3 / 60 / 2e-3)
+    # the paper's rate is per metre of depth: 2 L/min is 3.33e-5 m^2/s in 2D
+    assert inlet.unit == "L/min" and inlet.depth == 1.0 and inlet.phase == "air"
+    assert inlet.volume_rate == pytest.approx(2.0e-3 / 60)
+    assert s.coupling.hele_shaw_gap == 2e-3  # the plates' friction on the fluid keeps the gap
+    # read as the 3D flow through the gap instead: the rate over 2 mm
+    s = scene("case.preset=paper", "case.flow_depth=2e-3", quick=False)
+    assert s.fluid.boundaries["inlet"].volume_rate == pytest.approx(0.2e-3 / 60 / 2e-3)
+    # the default preset's rate is the 3D flow through its gap
+    s = scene(quick=False)
+    assert s.fluid.boundaries["inlet"].depth == s.case.gap == 1e-2
 
 
 @pytest.mark.parametrize(

@@ -28,6 +28,13 @@ Presets (``case.preset``; any case value left None comes from the preset, any va
   ethanol 789 kg/m^3 and 1.2e-3 Pa s, air 1.2 kg/m^3 and 1.8e-5 Pa s, 1 mm inlet, 0.2 L/min,
   t_end = 1.5 s; the paper does not give the cell's size, bed height or gap: a 40 mm x 60 mm
   cell, a 20 mm bed (about 80,000 grains), a 2 mm gap, 1 mm cells and the 3D-equivalent voidage.
+  Its flow rate is per metre of depth (``flow_depth = 1``), as a 2D code counts it: read as the
+  3D flow through the 2 mm gap, 1.5 s of 0.2 L/min would inject 5 mL, more than the whole cell
+  (4.8 mL), and the displaced liquid would cross the bed at 0.042 m/s (36,000 u_mf, the bed
+  blown out), where the paper speaks of a low flow rate and shows thin branches; per metre of
+  depth it injects 5 mm^2 of gas in 1.5 s, the area of a few branches a few grains wide
+  through a 20 mm bed, and the liquid crosses the bed at 8.3e-5 m/s (72 u_mf at the porosity
+  0.137 of a seated bed of these grains: about one diameter of motion over 1.5 s).
 - ``quick``: the default scene for 20 steps; with ``preset = "fine"`` an 8 mm x 16 mm cell, a
   4 mm bed of grains of mean radius 1.5e-4 m (about 360), 2 mm cells, 20 steps.
 
@@ -84,6 +91,7 @@ PRESETS = {
         bed_file="",
         contact_sweeps=5000,
         deposit="gravity",
+        flow_depth=None,
     ),
     "fine": dict(
         width=0.012,
@@ -101,6 +109,7 @@ PRESETS = {
         bed_file="",
         contact_sweeps=200,
         deposit="gravity",
+        flow_depth=None,
     ),
     "paper": dict(
         width=0.04,
@@ -118,6 +127,7 @@ PRESETS = {
         bed_file="out/beds/air_injection_paper.h5",
         contact_sweeps=200,
         deposit="sequential",
+        flow_depth=1.0,
     ),
 }
 
@@ -134,7 +144,11 @@ class Case:
     drag_voidage: "hoomans" (the drag sees the 3D-equivalent porosity of the disks, as for a
         Hele-Shaw bed many grains thick) or "area" (the disks' own area porosity, about 0.2
         in a packed bed); coupling.drag's module text.
-    flow_rate: injected air, L/min (3D, through the whole gap); gap: Hele-Shaw gap, m.
+    flow_rate: injected air, L/min, spread over ``flow_depth``; gap: Hele-Shaw gap, m.
+    flow_depth: the depth the flow rate is spread over, m, > 0 (None: the gap, the injected
+        3D flow through the cell; 1: the rate per metre of depth, a 2D code's convention and
+        the paper preset's reading of the paper's 0.2 L/min, the module's text). Gas volumes
+        are the 2D areas times it.
     t_end: duration, s; dt: fluid step, s; substeps: grain steps per fluid step.
     cell_size: mesh size away from the inlet, m (cells must stay larger than the grains).
     snapshots: number of PNG snapshots (evenly spaced, the last at t_end).
@@ -186,6 +200,7 @@ class Case:
     deposit: Literal["gravity", "sequential"] | None = None
     plate_friction: float = 0.0
     janssen: float = 1.0
+    flow_depth: float | None = None
 
     def __post_init__(self):
         check("preset", self.preset in PRESETS, f"one of {sorted(PRESETS)}", self.preset)
@@ -234,6 +249,9 @@ class Case:
               f"< liquid_density = {self.liquid_density!r} kg/m^3", self.gas_density)  # fmt: skip
         check("friction", self.friction >= 0, ">= 0", self.friction)
         check("plate_friction", self.plate_friction >= 0, ">= 0", self.plate_friction)
+        depth = v["flow_depth"]
+        check("flow_depth", depth is None or (math.isfinite(depth) and depth > 0),
+              "> 0 m or None", depth)  # fmt: skip
         check("janssen", self.janssen > 0, "> 0", self.janssen)
         check("substeps", self.substeps >= 1, ">= 1", self.substeps)
         check("snapshots", self.snapshots >= 1, ">= 1", self.snapshots)
@@ -267,6 +285,11 @@ class Case:
             if out[key] is None:
                 out[key] = value
         return out
+
+    def depth(self) -> float:
+        """The depth the flow rate is spread over, m (``flow_depth``, else the gap)."""
+        v = self.values()
+        return v["gap"] if v["flow_depth"] is None else v["flow_depth"]
 
     def resolved(self) -> "Case":
         """The same case with every None replaced by the preset's value."""
@@ -304,7 +327,7 @@ def build_scene(case: Case, quick: bool) -> Scene:
             snapshots=min(c.snapshots, 2),
         )
     r_min, r_max = c.radius * (1 - c.polydispersity), c.radius * (1 + c.polydispersity)
-    inlet = BoundaryCondition("inlet", flow_rate=c.flow_rate, unit="L/min", depth=c.gap,
+    inlet = BoundaryCondition("inlet", flow_rate=c.flow_rate, unit="L/min", depth=c.depth(),
                               phase="air")  # fmt: skip
     boundaries = {
         "bottom": BoundaryCondition("no_slip"),
@@ -435,10 +458,10 @@ def snapshot(run, sim, label: str, bed_top: float) -> None:
 def diagnostics(case: "Case") -> list:
     """The run's diagnostics, in the order of their history columns."""
     return [
-        GasBalance(case.gap, flow_rate=case.flow_rate),
+        GasBalance(case.depth(), flow_rate=case.flow_rate),
         EmissionPoints(case.emission_gas_fraction),
         StepCounts(),
-        InvadedRegion(case.gap),
+        InvadedRegion(case.depth()),
         GrainDisplacement(
             case.fluidised_speed or 0.1 * case.terminal_velocity(), 2 * case.radius
         ),  # fmt: skip
@@ -468,6 +491,7 @@ def simulate(scene: Scene, run, draw=snapshot) -> dict:
     return {
         "preset": case.preset,
         "flow_rate_L_per_min": case.flow_rate,
+        "flow_depth": case.depth(),
         "steps": result["steps"],
         "failure": result["failure"],
         "t_end": sim.t,

@@ -10,9 +10,17 @@ bed fraction, the mean grain displacement over the diameter, the fluidised grain
 the inlet) and the lifted grains at t_end, the gas balance, and the wall time. Writes
 bench/results/air_injection_flow_rate.json.
 
+``--plate-frictions 0,0.3,1``: the same flow rates at each plate friction (``case.plate_friction``,
+Janssen coefficient ``case.janssen``, default 1), a regime study: the JSON gets one row per
+(flow rate, plate friction) and a regime map (``--figure``, PNG): emission points and mean
+displacement against Q / (h W u_mf) and the plate friction.
+
     .venv/bin/python bench/air_injection_flow_rate.py              # 6 flow rates, 1.5 s each
     .venv/bin/python bench/air_injection_flow_rate.py --quick      # 2 flow rates, 0.1 s
     .venv/bin/mpiexec -n 2 .venv/bin/python bench/air_injection_flow_rate.py --quick
+    .venv/bin/python bench/air_injection_flow_rate.py --t-end 3 --plate-frictions 0,0.3,1 \
+        --out bench/results/air_injection_regimes.json \
+        --figure docs/figures/air_injection_regimes.png
 """
 
 import argparse
@@ -56,17 +64,23 @@ def main(argv=None) -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE",
         help="a scene value for every run, as the demos take it (repeatable)",
     )  # fmt: skip
+    p.add_argument("--plate-frictions", default="0", help="comma-separated plate frictions")
+    p.add_argument("--janssen", type=float, default=1.0, help="Janssen coefficient K")
+    p.add_argument("--figure", default=None, help="regime map PNG (with --plate-frictions)")
     args = p.parse_args(argv)
     comm = MPI.COMM_WORLD
     factors = (1.0, 10.0) if args.quick else FACTORS
+    frictions = [float(v) for v in args.plate_frictions.split(",")]
     t_end = args.t_end or (0.1 if args.quick else 1.5)
     case = demo.Case().resolved()
     rows = []
     tmp = tempfile.TemporaryDirectory() if comm.rank == 0 else None
     folder = Path(comm.bcast(tmp.name if tmp else None, root=0))
-    for k, factor in enumerate(factors):
+    grid = [(factor, mu) for mu in frictions for factor in factors]
+    for k, (factor, mu) in enumerate(grid):
         q = factor * case.flow_rate
-        sets = [f"case.flow_rate={q}", f"case.t_end={t_end}", "case.snapshots=1", *args.set]
+        sets = [f"case.flow_rate={q}", f"case.t_end={t_end}", "case.snapshots=1",
+                f"case.plate_friction={mu}", f"case.janssen={args.janssen}", *args.set]  # fmt: skip
         argv = ["--out", str(folder / f"run{k}")] + [x for s in sets for x in ("--set", s)]
         start = time.perf_counter()
         summary = demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv)
@@ -76,7 +90,8 @@ def main(argv=None) -> None:
             case.liquid_viscosity, summary["bed_porosity"], case.drag_voidage,
         )  # fmt: skip
         displaced = q * 1e-3 / 60 / case.gap / case.width
-        row = {"flow_rate_L_per_min": q, "factor": factor, "displaced_liquid_velocity": displaced,
+        row = {"flow_rate_L_per_min": q, "factor": factor, "plate_friction": mu,
+               "janssen": args.janssen, "displaced_liquid_velocity": displaced,
                "bed_porosity": summary["bed_porosity"], "u_mf": u_mf,
                "over_u_mf": displaced / u_mf, "wall_s": wall,
                **{k: summary[k] for k in KEYS}}  # fmt: skip
@@ -100,6 +115,41 @@ def main(argv=None) -> None:
         path = results_path(RESULTS.name, args.quick, args.out)
         path.write_text(json.dumps(out, indent=1) + "\n")
         print(f"wrote {path}")
+        if args.figure:
+            regime_map(rows, Path(args.figure), t_end)
+
+
+def regime_map(rows: list[dict], path: Path, t_end: float) -> None:
+    """Each run at (Q / (h W u_mf), plate friction): its colour the mean grain displacement
+    (diameters, log scale), its label the emission points at t_end; a ring where grains were
+    lifted above the bed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    x = [r["over_u_mf"] for r in rows]
+    y = [r["plate_friction"] for r in rows]
+    c = [max(r["mean_displacement_over_diameter"], 1e-3) for r in rows]
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    dots = ax.scatter(x, y, c=c, s=160, cmap="viridis", norm=LogNorm(1e-3, 10))
+    for r in rows:
+        if r["lifted_grains"] > 0:
+            ax.scatter(r["over_u_mf"], r["plate_friction"], s=320, facecolors="none",
+                       edgecolors="r")  # fmt: skip
+        ax.annotate(str(r["emission_points"]), (r["over_u_mf"], r["plate_friction"]),
+                    ha="center", va="center", fontsize=7, color="w")  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_xlabel("displaced liquid velocity Q / (h W) over the bed's u_mf")
+    ax.set_ylabel("plate friction mu_p")
+    ax.set_title(f"air injection at t = {t_end:g} s: emission points (labels), lifted (rings)",
+                 fontsize=9)  # fmt: skip
+    fig.colorbar(dots, label="mean displacement (d)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

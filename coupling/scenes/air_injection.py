@@ -19,7 +19,12 @@ Presets (``case.preset``; any case value left None comes from the preset, any va
   exceeds the bed's minimum fluidisation velocity u_mf the whole bed is lifted as a piston
   instead of being invaded. 2D disks pack to a porosity of about 0.2 and u_mf grows as d^2:
   the default's grains with the 3D-equivalent voidage have u_mf = 2.0e-3 m/s at the deposited
-  bed's porosity 0.211 (``coupling.closed_forms``), against Q / (h W) = 1.7e-3 m/s.
+  bed's porosity 0.211 (``coupling.closed_forms``), against Q / (h W) = 1.7e-3 m/s. Plate
+  friction (``plate_friction``) does not let the default take smaller grains: a uniform upflow
+  unloads the contacts that load the plates, so it lifts a bed at its weight with or without
+  them (``tests/test_grains_plates.py``); with grains of 0.5 mm radius (u_mf 3.0e-4 m/s, 5.6
+  times below Q / (h W)) and plate friction 0.3, 136 of 1,522 grains were lifted above the bed
+  and the mean displacement was 0.62 d by 1.5 s (180 s of wall time).
 - ``fine``: mean radius 1e-4 m, about 2,400 grains in a bed 8 mm high in a 12 mm x 24 mm cell,
   1 mm inlet and cells, 1.2e-3 L/min, t_end = 0.3 s, the disks' own porosity in the drag; its
   Q / (h W) is about 280 u_mf: the displaced liquid lifts the whole bed (the tests of dense,

@@ -99,6 +99,8 @@ def read_history(path: str | Path) -> dict[str, np.ndarray]:
     if not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]
     rows = list(csv.reader(text.splitlines()))
+    if not rows:  # killed before its header was flushed
+        return {}
     header, values = rows[0], np.array(rows[1:], dtype=float).reshape(-1, len(rows[0]))
     return {name: values[:, i] for i, name in enumerate(header)}
 

@@ -42,8 +42,9 @@ def relocate(sim, t: float) -> int:
 
 
 def keep_grains(sim, keep: np.ndarray) -> None:
-    """Keep only the grains of the mask ``keep``: state, grain solver, volumes, debts (the
-    others' counted as lost), drag response, undisturbed-velocity record."""
+    """Keep only the grains of the mask ``keep``: state, grain solver (its contact list made
+    anew, the plate impulses kept), volumes, debts (the others' counted as lost), drag
+    response, undisturbed-velocity record."""
     from grains.solver import GrainSolver
     from grains.state import GrainState
 
@@ -51,9 +52,12 @@ def keep_grains(sim, keep: np.ndarray) -> None:
     sim.state = GrainState(
         **{k: None if getattr(st, k) is None else getattr(st, k)[keep].copy() for k in GRAIN_FIELDS}
     )
+    plates = sim.grain_solver.plate_impulse
     sim.grain_solver = GrainSolver(
         sim.state, sim.scene.grains, sim.walls, gravity=sim.scene.gravity
     )
+    if plates is not None:  # the plates go on holding the grains that stay
+        sim.grain_solver.plate_impulse = plates[keep].copy()
     sim.grain_volume = sim.grain_volume[keep]
     sim.exchange.keep(keep)
     sim.response.keep(keep)

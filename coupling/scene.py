@@ -197,6 +197,8 @@ def _check_plates(scene: "Scene") -> None:
           plates.gap)  # fmt: skip
     if scene.coupling is not None:
         cell = scene.coupling.hele_shaw_gap
+        check("coupling.hele_shaw_gap", cell is not None,
+              "> 0 m when grains.plates.friction > 0", cell)  # fmt: skip
         check("grains.plates.gap", plates.gap == cell,
               f"equal to coupling.hele_shaw_gap = {cell!r} (the fluid's Hele-Shaw gap)",
               plates.gap)  # fmt: skip

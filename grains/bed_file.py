@@ -42,7 +42,9 @@ def bed_settings(config, lower, upper, gravity) -> dict:
     }
     settings |= {f"grains.generation.{k}": v for k, v in generation.items()}
     settings |= {f"grains.contact.{k}": v for k, v in dataclasses.asdict(config.contact).items()}
-    settings |= {f"grains.plates.{k}": v for k, v in dataclasses.asdict(config.plates).items()}
+    # plates without friction are no plates, whatever their other settings
+    plates = config.plates if config.plates.active else PlatesConfig()
+    settings |= {f"grains.plates.{k}": v for k, v in dataclasses.asdict(plates).items()}
     material = config.materials[config.generation.material]
     settings |= {f"grains.material.{k}": v for k, v in dataclasses.asdict(material).items()}
     return json.loads(json.dumps(settings))  # tuples as lists, as the file has them

@@ -110,8 +110,9 @@ class PlatesConfig:
         gap: b, the distance between the plates [m], > 0; needed when ``friction`` > 0 (in a
             coupled scene, equal to ``coupling.hele_shaw_gap``).
 
-    Each grain spans the gap and touches both plates; the plates are at rest. A bed between
-    plates carries its weight to them over the Janssen length b / (mu_p K).
+    The 2D bed stands for a slab of grains b thick; the plates are at rest. A column of grains
+    between plates carries its weight to them over the Janssen length b / (mu_p K) (a bed
+    whose in-plane stress is isotropic, over half that).
     """
 
     friction: float = 0.0
@@ -119,10 +120,10 @@ class PlatesConfig:
     gap: float | None = None
 
     def __post_init__(self):
-        _check("friction", self.friction >= 0, ">= 0", self.friction)
-        _check("janssen", self.janssen > 0, "> 0", self.janssen)
+        _check("friction", 0 <= self.friction < np.inf, ">= 0 and finite", self.friction)
+        _check("janssen", 0 < self.janssen < np.inf, "> 0 and finite", self.janssen)
         if self.gap is not None:
-            _check("gap", self.gap > 0, "> 0 m or None", self.gap)
+            _check("gap", 0 < self.gap < np.inf, "> 0 m and finite, or None", self.gap)
 
     @property
     def active(self) -> bool:

@@ -39,23 +39,23 @@ give them a better start, and the full sweeps that measure the residual are neve
 so the stopping rule is the one of omega = 1. Returns (sweeps, residual of the last full
 sweep, local solves, CG iterations).
 
-Hele-Shaw plates (disks, ``gauss_seidel_plates_2d``): each grain also rubs on the two plates
-that bound the cell, a Coulomb friction with its own cone. Its normal force on each plate
-follows Janssen's redirection of the in-plane load: N = K sigma_m A / b, with sigma_m A =
-(r / 2) sum_c f_n (the grain's mean in-plane stress times its area, from its contacts' normal
-forces f_n), K the Janssen coefficient and b the gap. So the grain's plate impulse q (a vector
-in the plane, on the grain) obeys |q| <= 2 mu_p N dt = ``plate`` sum_c pn, with ``plate`` =
-mu_p K r / b, and its local solve (the limit frozen at the current pn) is
+Hele-Shaw plates (disks, ``gauss_seidel_plates_2d``): each grain also rubs on the two plates that
+bound the cell, a Coulomb friction with its own cone. Its normal force on each plate follows
+Janssen's redirection of the in-plane load: N = K (r / 2 b) sum_c f_n (K times the grain's mean
+in-plane stress, from its contacts' normal forces f_n per metre of depth, over its share of the
+plates; K the Janssen coefficient, b the gap). So the grain's plate impulse q (a vector in the
+plane, on the grain) obeys |q| <= 2 mu_p N dt = ``plate`` sum_c pn, with ``plate`` = mu_p K r / b,
+and its local solve (the limit frozen at the current pn) is
 
   q <- proj_{|q| <= plate sum_c pn} (q - m v)        (stick: v = 0, or slide against v)
 
 A sweep over the grains follows every full sweep over the contacts and every sweep over the
 loaded ones, and its largest velocity change enters the residual: the stopping rule holds for
-the plates as for the contacts. With plates there is no normal correction (step 1 below): it
+the plates as for the contacts. With plates there is no normal correction (step 1 above): it
 solves the loads with the plate impulses frozen, and the next plate sweep undoes it (a
 30-grain column sliding down: still 1.6e-4 m/s after 5,000 sweeps with it, 1e-6 m/s in 446
 without). Nor is it needed where the plates hold the bed: they carry a
-load to the walls within a Janssen length b / (mu_p K), so the sweeps need not carry it
+load to the walls within about a Janssen length b / (mu_p K), so the sweeps need not carry it
 through the bed (a 400-layer seated bed at mu_p K = 0.3: 2,865 sweeps from zero impulses,
 then 1 a step; docs/performance.md, "Plate friction").
 

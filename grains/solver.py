@@ -30,13 +30,15 @@ log = logging.getLogger("grains")
 
 @dataclass(frozen=True)
 class StepStats:
-    """What one step did. ``residual`` [m/s]: the largest relative-velocity change of the last
-    full sweep, against ``tolerance`` [m/s], the step's stopping tolerance
-    (``GrainSolver.step_tolerance``); ``iterations``: sweeps; ``solves``: local contact solves done;
-    ``cg_iterations``: conjugate-gradient iterations of the normal corrections;
-    ``cap_hit`` is True when the iteration stopped at the cap without converging. Times [s]
-    are wall-clock; ``cpu_time_detection`` and ``cpu_time_gauss_seidel`` are the same phases
-    in CPU time of the calling thread."""
+    """What one step did. ``residual`` [m/s]: the largest relative-velocity change of the last full
+    sweep (with plate friction, also the grains' velocity changes on the plates), against
+    ``tolerance`` [m/s], the step's stopping tolerance (``GrainSolver.step_tolerance``);
+    ``iterations``: sweeps; ``solves``: local contact solves done; ``cg_iterations``:
+    conjugate-gradient iterations of the normal corrections; ``cap_hit`` is True when the
+    iteration stopped at the cap without converging. Times [s] are wall-clock;
+    ``cpu_time_detection`` and ``cpu_time_gauss_seidel`` are the same phases in CPU time of the
+    calling thread.
+    """
 
     iterations: int
     residual: float
@@ -342,11 +344,11 @@ class GrainSolver:
         free = ~self.state.fixed[self.order]
         plate[:n] = np.where(free, plates.friction * plates.janssen * self._rs / plates.gap, 0.0)
         Q = np.zeros((nb, 2))
-        Q[:n] = self.plate_impulse[self.order]
+        Q[:n] = np.where(free[:, None], self.plate_impulse[self.order], 0.0)
         return plate, Q
 
     def plate_forces(self, dt: float) -> np.ndarray:
-        """(n, 2) force [N] of the plates on each grain over the last step of ``dt`` s
+        """(n, dim) force [N] of the plates on each grain over the last step of ``dt`` s
         (zeros without plate friction)."""
         if self.plate_impulse is None:
             return np.zeros((self.state.n, self.dim))
@@ -394,9 +396,11 @@ class GrainSolver:
 
     def checkpoint(self) -> dict[str, np.ndarray]:
         """Arrays that make a restarted run continue bit for bit: the contact list, its
-        warm-start impulses, the cell order and the reference positions of the detection."""
+        warm-start impulses, the cell order and the reference positions of the detection;
+        with plate friction, the plate impulses (also before any detection)."""
+        plates = {} if self.plate_impulse is None else {"plate_impulse": self.plate_impulse.copy()}
         if self._x_ref is None:
-            return {}
+            return plates
         return {
             "order": self.order.copy(),
             "contact_i": self._ci.copy(),
@@ -407,11 +411,13 @@ class GrainSolver:
             "x_ref": self._x_ref.copy(),
             "wall_facets_ref": self._walls_ref[0].copy(),
             "wall_planes_ref": self._walls_ref[1].copy(),
-        } | ({} if self.plate_impulse is None else {"plate_impulse": self.plate_impulse.copy()})
+        } | plates
 
     def restore(self, data: dict[str, np.ndarray]) -> None:
         """Load what ``checkpoint`` returned (with the state and walls of the same instant)."""
-        if not data:
+        if self.plate_impulse is not None and "plate_impulse" in data:
+            self.plate_impulse = np.array(data["plate_impulse"], np.float64)
+        if "order" not in data:
             self._x_ref = None
             return
         self.order = np.asarray(data["order"], np.int64)
@@ -425,5 +431,3 @@ class GrainSolver:
         self._gap = np.zeros(self._ci.size)
         self._x_ref = np.array(data["x_ref"], np.float64)
         self._walls_ref = (np.array(data["wall_facets_ref"]), np.array(data["wall_planes_ref"]))
-        if self.plate_impulse is not None and "plate_impulse" in data:
-            self.plate_impulse = np.array(data["plate_impulse"], np.float64)

@@ -2,7 +2,7 @@
 
 A grain's plate friction is at most 2 mu_p N, with N = K (r / 2 b) sum_c f_n (Janssen's
 redirection of its in-plane load onto the plates): in a single-file column of disks of radius r
-whose contact forces are F above and F' below, a / dt = mu_p K r / b times (F + F'). So the
+whose contact forces are F above and F' below, a (F + F') with a = mu_p K r / b. So the
 sliding column's contact force obeys F' (1 + a) = F (1 - a) + m g from the top down, and in the
 continuum limit Janssen's saturation F(z) = F_inf (1 - exp(-z / lambda)) with F_inf = m g / 2a
 and lambda = b / (mu_p K).
@@ -24,8 +24,7 @@ from grains import (
     Walls,
 )
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-
+BENCH = Path(__file__).resolve().parents[1] / "bench"
 R = 5e-4  # m
 DENSITY = 1050.0  # kg/m^3
 DT = 1e-4  # s
@@ -132,6 +131,7 @@ def test_a_uniform_lift_frees_the_bed_at_its_weight_whatever_the_plates(factor, 
 def test_a_tall_bed_between_plates_rests_and_its_contacts_converge():
     """200 layers of seated disks (the paper's bed height): the plates carry the weight the
     floor does not, and every step meets the contact tolerance."""
+    sys.path.insert(0, str(BENCH))
     from contacts_tall_beds import DENSITY as rho
     from contacts_tall_beds import RADIUS, sequential_bed
 
@@ -144,8 +144,11 @@ def test_a_tall_bed_between_plates_rests_and_its_contacts_converge():
     solver = GrainSolver(state, config, Walls.box(lo, hi), gravity=np.array([0.0, -G]))
     for _ in range(10):
         assert not solver.step(DT).cap_hit
-    held = -solver.wall_impulses()[:, 1].sum() / DT + solver.plate_forces(DT)[:, 1].sum()
-    assert held == pytest.approx(state.m.sum() * G, rel=0.01)
+    plates = solver.plate_forces(DT)[:, 1].sum()
+    held = -solver.wall_impulses()[:, 1].sum() / DT + plates
+    weight = state.m.sum() * G
+    assert held == pytest.approx(weight, rel=0.01)
+    assert plates > 0.9 * weight  # a Janssen length of 2.4 r: the plates carry nearly all
     assert np.abs(state.v).max() < 1e-8
 
 
@@ -165,6 +168,26 @@ def test_plate_impulses_restart_bit_for_bit():
     assert np.array_equal(again.plate_impulse, solver.plate_impulse)
 
 
+def test_plate_impulses_are_in_a_checkpoint_before_any_detection():
+    state, solver = column(3, PlatesConfig(friction=0.3, gap=2 * R))
+    solver.plate_impulse[:] = [[1e-9, 2e-9]]
+    saved = solver.checkpoint()  # no contact list yet: only the plate impulses
+    assert set(saved) == {"plate_impulse"}
+    again = GrainSolver(state.copy(), solver.config, solver.walls.copy(), gravity=solver.gravity)
+    again.restore(saved)
+    assert np.array_equal(again.plate_impulse, solver.plate_impulse)
+
+
+def test_a_bed_file_key_holds_the_plates_only_when_they_rub():
+    from grains.bed_file import bed_settings
+
+    def key(plates):
+        return bed_settings(GrainsConfig(plates=plates), [0, 0], [1, 1], [0, -G])
+
+    assert key(PlatesConfig(janssen=0.5, gap=1e-3)) == key(PlatesConfig())
+    assert key(PlatesConfig(friction=0.3, gap=1e-3)) != key(PlatesConfig())
+
+
 @pytest.mark.parametrize(
     "settings, field",
     [
@@ -172,6 +195,8 @@ def test_plate_impulses_restart_bit_for_bit():
         ({"friction": 0.3, "janssen": 0.0, "gap": 1e-3}, "janssen"),
         ({"friction": 0.3, "janssen": -1.0, "gap": 1e-3}, "janssen"),
         ({"friction": 0.3, "gap": 0.0}, "gap"),
+        ({"friction": float("inf"), "gap": 1e-3}, "friction"),
+        ({"friction": 0.3, "janssen": float("nan"), "gap": 1e-3}, "janssen"),
     ],
 )
 def test_bad_plates_are_refused(settings, field):

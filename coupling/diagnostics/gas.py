@@ -34,7 +34,8 @@ class GasBalance(Diagnostic):
     ``gas_volume_balance_error``. Collective.
 
     Args:
-        gap: the Hele-Shaw gap, m. inlet: the inlet boundary's name.
+        gap: the depth the 2D integrals are multiplied by, m (the Hele-Shaw gap, or the depth
+            the flow rate is spread over). inlet: the inlet boundary's name.
         flow_rate: the imposed flow rate, L/min (for ``gas_injected_imposed``), or None.
     """
 
@@ -90,7 +91,8 @@ class GasBalance(Diagnostic):
 
 class InvadedRegion(Diagnostic):
     """Where the gas fraction 1 - a exceeds 0.5 below the initial bed surface ``H_b``
-    (``bed_surface``): its volume (m^3, with the gap), its height above the bottom and its
+    (``bed_surface``): its volume (m^3: the area times ``gap``, the depth of the 2D
+    integrals, as in ``GasBalance``), its height above the bottom and its
     width (m, from the nodes); in the summary also its share of the bed. Collective."""
 
     name = "invaded_region"

@@ -3,9 +3,10 @@ polystyrene grains immersed in ethanol (Constant et al. 2021, section 3; docs/mo
 
 Ethanol is the first phase (a = 1), air the second. The bottom and the sides are no-slip walls
 with the inlet in the middle of the bottom (its own gmsh curve, refined to 0.7 of its width);
-the top is an outlet at p = 0 where grains and gas leave. The gap h turns the injected 3D flow
-rate Q (L/min) into a 2D rate per unit depth Q / h and adds the plates' friction 12 mu v / h^2
-on the fluid; gas volumes are 3D volumes of the cell (m^3), the 2D areas times the gap. The bed
+the top is an outlet at p = 0 where grains and gas leave. The injected flow rate Q (L/min) is
+spread over a depth (``flow_depth``: the gap h, or 1 m for a rate per metre of depth) into a 2D
+rate per unit depth; the gap adds the plates' friction 12 mu v / h^2 on the fluid; gas volumes
+are the 2D areas times that depth (m^3). The bed
 is a dry deposit (``grains.generation.deposit``, ``case.deposit``) in the mesh box.
 
 Presets (``case.preset``; any case value left None comes from the preset, any value given wins):
@@ -150,10 +151,10 @@ class Case:
         Hele-Shaw bed many grains thick) or "area" (the disks' own area porosity, about 0.2
         in a packed bed); coupling.drag's module text.
     flow_rate: injected air, L/min, spread over ``flow_depth``; gap: Hele-Shaw gap, m.
-    flow_depth: the depth the flow rate is spread over, m, > 0 (None: the gap, the injected
-        3D flow through the cell; 1: the rate per metre of depth, a 2D code's convention and
-        the paper preset's reading of the paper's 0.2 L/min, the module's text). Gas volumes
-        are the 2D areas times it.
+    flow_depth: the depth the flow rate is spread over, m, > 0 (None: the preset's, which is
+        the gap in the default and fine presets, the injected 3D flow through the cell, and 1
+        in the paper preset, the rate per metre of depth, a 2D code's convention: the
+        module's text). Gas volumes are the 2D areas times it.
     t_end: duration, s; dt: fluid step, s; substeps: grain steps per fluid step.
     cell_size: mesh size away from the inlet, m (cells must stay larger than the grains).
     snapshots: number of PNG snapshots (evenly spaced, the last at t_end).
@@ -172,8 +173,9 @@ class Case:
         then settled) in the paper preset, whose gravity deposit takes hours.
     plate_friction: Coulomb friction of the grains on the cell's two plates, >= 0 (0: none;
         ``grains.PlatesConfig``); janssen: the plates' normal stress over the grains' mean
-        in-plane stress, > 0. The plates then hold the bed over a Janssen length
-        gap / (plate_friction janssen), in the deposit as in the run.
+        in-plane stress, > 0. The plates then hold the bed over about a Janssen length
+        gap / (plate_friction janssen) (a column's; less in a bed), in the deposit as in the
+        run.
     """
 
     preset: Literal["default", "fine", "paper"] = "default"

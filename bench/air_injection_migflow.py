@@ -38,8 +38,9 @@ HERE = Path(__file__).resolve().parent
 
 def run_sparge(folder: Path, sets: list[str], t_end: float, times: list[float]):
     """sparge's run: its summary, its snapshots (triangles, gas fraction, grains) and the
-    case it ran."""
+    case it ran (resolved)."""
     snapshots = []
+    ran = []
     bed = folder / "bed.h5"
 
     def draw(run, sim, label, bed_top):
@@ -50,6 +51,7 @@ def run_sparge(folder: Path, sets: list[str], t_end: float, times: list[float]):
                           "r": sim.state.r.copy()})  # fmt: skip
 
     def simulate(scene, run):
+        ran.append(scene.case)
         return demo.simulate(scene, run, draw=draw)
 
     argv = ["--out", str(folder / "sparge")]
@@ -59,13 +61,7 @@ def run_sparge(folder: Path, sets: list[str], t_end: float, times: list[float]):
     start = time.perf_counter()
     summary = demo_main(demo.Case, demo.build_scene, simulate, argv=argv)
     wall = time.perf_counter() - start
-    values = {}
-    for s in sets:
-        key, value = s.split("=", 1)
-        if key.startswith("case."):
-            values[key[5:]] = json.loads(value)
-    case = demo.Case(**values).resolved()
-    return summary, wall, [s for s in snapshots if s["t"] > 0], case, bed
+    return summary, wall, [s for s in snapshots if s["t"] > 0], ran[0], bed
 
 
 def run_migflow(python, folder: Path, case, bed: Path, t_end: float, times: list[float]):

@@ -191,10 +191,7 @@ def _mesh_boundary_names(mesh) -> set[str] | None:
 def _check_plates(scene: "Scene") -> None:
     """Plate friction is for the disks of a 2D Hele-Shaw cell with a gap, the fluid's own."""
     plates = scene.grains.plates
-    check("grains.plates.friction", scene.dim == 2, "0 in 3D (the plates of a 2D Hele-Shaw cell)",
-          plates.friction)  # fmt: skip
-    check("grains.plates.gap", plates.gap is not None, "> 0 m when grains.plates.friction > 0",
-          plates.gap)  # fmt: skip
+    plates.check_for(scene.dim, "grains.plates.")
     if scene.coupling is not None:
         cell = scene.coupling.hele_shaw_gap
         check("coupling.hele_shaw_gap", cell is not None,

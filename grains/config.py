@@ -129,6 +129,14 @@ class PlatesConfig:
     def active(self) -> bool:
         return self.friction > 0
 
+    def check_for(self, dim: int, prefix: str = "") -> None:
+        """``ValueError`` naming ``prefix`` + the field unless these plates suit a ``dim``-D
+        scene: plate friction needs disks and a gap."""
+        disks = "0 for spheres (the plates bound a 2D Hele-Shaw cell of disks)"
+        _check(f"{prefix}friction", not self.active or dim == 2, disks, self.friction)
+        gapped = not self.active or self.gap is not None
+        _check(f"{prefix}gap", gapped, f"> 0 m when {prefix}friction > 0", self.gap)
+
 
 @dataclass(frozen=True)
 class GenerationConfig:

@@ -666,8 +666,8 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation, plate, Q):
     solves = 0
     cg = 0
     res = 0.0
-    use_cg = plate.shape[0] == 0  # with plates, none (the module docstring)
     plates = plate.shape[0] > 0
+    use_cg = not plates  # with plates, no normal correction (the module docstring)
     load = np.zeros(plate.shape[0])
     while sweeps < max_iter:
         res = _sweep(B, C, ci, cj, dim, everything, nc)

@@ -102,15 +102,7 @@ class GrainSolver:
                 raise ValueError(f"{name}: must be in [0, {nmat}) (got {mats.min()}..{mats.max()})")
         self.friction = config.friction_matrix()
         plates = config.plates
-        if plates.active and self.dim != 2:
-            raise ValueError(
-                f"plates.friction: must be 0 for spheres (plates bound a 2D Hele-Shaw cell of "
-                f"disks; got {plates.friction!r})"
-            )
-        if plates.active and plates.gap is None:
-            raise ValueError(
-                f"plates.gap: must be > 0 m when plates.friction > 0 (got {plates.gap!r})"
-            )
+        plates.check_for(self.dim, "plates.")
         #: plate impulses [N s] of the last step, (n, 2) in the caller's order (None: no plates)
         self.plate_impulse = np.zeros((state.n, 2)) if plates.active else None
         alert = config.contact.alert_distance

@@ -8,6 +8,9 @@ import numpy as np
 from coupling.drag import DRAG_LAWS, VOIDAGES_2D
 from fluid.validation import check
 
+#: how much of the grains' response the fluid takes (``CouplingConfig.pressure_response``)
+PRESSURE_RESPONSES = ("needed", "full", "off")
+
 DragLaw = Literal["di_felice", "schiller_naumann", "stokes", "ergun_wen_yu", "ergun"]
 
 
@@ -54,6 +57,15 @@ class CouplingConfig:
             within the step (``coupling.response.GrainResponse``): stiff grains resist the fluid
             by their inertia instead of locking it to their velocity; False:
             ``coupling.response.LockedResponse``.
+        pressure_response: with ``grain_response`` and ``fluid.grain_pressure_force =
+            "implicit"``, the fluid's step also takes the share of the grains' weight and
+            pressure-gradient force that the grains free to follow it hand back through their
+            drag within the step (``coupling.response``). "full": all of it (a suspension locked
+            to the fluid is carried by its pressure); "needed": as much as the step needs to
+            damp its period-2 mode with margin (``coupling.response.needed_share``: none in
+            dilute suspensions, about half in a dense bed of fine grains); "off": the fluid
+            takes their drag alone, and a dense bed of grains whose h c_p / m_p is of order
+            1-50 (fine grains, small steps) oscillates with period 2 and comes apart.
         drag_voidage_2d: the porosity a 2D run hands the drag law: "area" (the mesh porosity)
             or "hoomans" (its 3D-equivalent, for disks that stand for a quasi-2D bed many
             grains thick; coupling.drag's module text). No effect in 3D.
@@ -77,6 +89,7 @@ class CouplingConfig:
     dense_relaxation: bool = True
     debt_delivery: float = 1.0
     grain_response: bool = True
+    pressure_response: Literal["needed", "full", "off"] = "needed"
     drag_voidage_2d: Literal["area", "hoomans"] = "area"
     undisturbed_velocity: bool = False
     self_disturbance_width: float | None = None
@@ -88,6 +101,8 @@ class CouplingConfig:
                      "undisturbed_velocity"):  # fmt: skip
             check(name, isinstance(getattr(self, name), bool), "true or false", getattr(self, name))
         check("drag_law", self.drag_law in DRAG_LAWS, f"one of {sorted(DRAG_LAWS)}", self.drag_law)
+        check("pressure_response", self.pressure_response in PRESSURE_RESPONSES,
+              f"one of {list(PRESSURE_RESPONSES)}", self.pressure_response)  # fmt: skip
         check("drag_voidage_2d", self.drag_voidage_2d in VOIDAGES_2D,
               f"one of {sorted(VOIDAGES_2D)}", self.drag_voidage_2d)  # fmt: skip
         check("porosity_floor", 0.01 <= self.porosity_floor < 1.0, "in [0.01, 1)",

@@ -16,8 +16,9 @@ One coupled step t^n -> t^{n+1} (docs/model.md, section 5), x^n the grain centre
 
 1. porosity phi^{n+1} from the grains at x^n (``porosity_update``, ``coupling.relaxation``);
 2. drag coefficients c_p from the slip u^n(x^n) - v_p^n; the fluid's implicit drag fields K,
-   u_s with the grains' response (``drag_response``, ``coupling.response``); the nodal load of
-   the debts (``coupling.ledger``);
+   u_s with the grains' response (``drag_response``, ``coupling.response``) and the share of
+   their weight and pressure force that the fluid takes (``CouplingConfig.pressure_response``:
+   its s_r and a nodal load); the nodal load of the debts (``coupling.ledger``);
 3. fluid step to t^{n+1};
 4. the new fluid sampled at x^n (``sampling``, ``coupling.sample``): u^{n+1} and the nodal
    pressure gradient G^{n+1};
@@ -38,7 +39,7 @@ from coupling.config import CouplingConfig
 from coupling.drag import drag_coefficients, grain_forces
 from coupling.ledger import MomentumExchange, accumulate_drag, pressure_forces
 from coupling.relaxation import RelaxedPorosity
-from coupling.response import GrainResponse, LockedResponse
+from coupling.response import GrainResponse, LockedResponse, needed_share
 from coupling.runner import CHECKPOINT_NAME
 from coupling.sample import CentreSampling
 from coupling.step_stats import ContactTally, CoupledStepStats
@@ -134,6 +135,15 @@ class CoupledSimulation:
                 continue
             with self.timer(f"initialise/{name}"):
                 getattr(self, f"_build_{name}")()
+
+    @property
+    def returns_pressure(self) -> bool:
+        """The fluid's step takes the share of the grains' weight and pressure force that they
+        hand back to it through their drag (``CouplingConfig.pressure_response``)."""
+        cfg = self.config
+        return (cfg.two_way and cfg.implicit_drag and cfg.grain_response
+                and cfg.pressure_response != "off"
+                and self.fluid.responding_solid is not None)  # fmt: skip
 
     @property
     def coupled(self) -> bool:
@@ -239,7 +249,8 @@ class CoupledSimulation:
     def _coupled_step(self, dt: float, n_sub: int) -> CoupledStepStats:
         cfg, fluid, st = self.config, self.fluid, self.state
         two_way, implicit = cfg.two_way, cfg.two_way and cfg.implicit_drag
-        K_fluid = u_s = delivered = held = None
+        K_fluid = u_s = delivered = held = responding = weight = None
+        gravity = np.asarray(self.scene.gravity, dtype=np.float64)
         with self.timer("coupling"):
             location = self.location  # x^n, located at the end of the previous step
             if two_way:
@@ -255,8 +266,23 @@ class CoupledSimulation:
                     K_fluid = self.response.coefficient(c_start, dt, st.m, self.grain_substeps_last)
                     self.set_implicit_drag(K_fluid)
                     u_s = st.v.copy()
+                    if self.returns_pressure:
+                        responding = self.response.responding.copy()
+                        if cfg.pressure_response == "needed":
+                            lag = getattr(self.porosity_update, "lag_gain", None)
+                            phi_p = np.where(at_start.found, at_start.phi, 1.0)
+                            m = lag(phi_p) if lag is not None else (1 - phi_p) / phi_p
+                            responding = needed_share(responding, phi_p, m)
+                        responding[location.outside] = 0.0
+                        if not responding.any():  # (replicated: every rank agrees)
+                            responding = None
+                    if responding is not None:
+                        self.drag_fields.responding(location, responding, self.grain_volume)
+                        weight = (responding * st.m)[:, None] * gravity[None, :]
+                    elif self.fluid.responding_solid is not None:
+                        self.fluid.responding_solid.x.array[:] = 0.0
                 self.drag_fields.apply(cfg.implicit_drag, self.drag_parameters)
-                delivered, held = self.exchange.send(location, fluid.load)
+                delivered, held = self.exchange.send(location, fluid.load, extra=weight)
         with self.timer("fluid"):
             fluid_stats = fluid.step(dt)
         with self.timer("coupling"):
@@ -267,7 +293,6 @@ class CoupledSimulation:
             self.adapted_steps += 1
         self.grain_substeps_last = n_sub
         h = dt / n_sub
-        gravity = np.asarray(self.scene.gravity, dtype=np.float64)
         received = np.zeros_like(st.v)
         grain_stats = None
         tally = ContactTally()
@@ -291,12 +316,15 @@ class CoupledSimulation:
             drag_taken = self.drag_fields.received.drag() if implicit else None
             pressure_taken = None
             if two_way and fluid.config.grain_pressure_force == "implicit":
-                pressure_taken = self.drag_fields.pressure.reaction(fluid.phi)
+                pressure_taken = self.drag_fields.pressure.reaction(
+                    fluid.phi, fluid.responding_solid if responding is not None else None
+                )
             fluid_force, grain_force = self.exchange.settle(
                 received, n_sub, pressure_force, at_new, two_way=two_way, implicit=implicit,
                 fluid_coefficient=K_fluid, u_s=u_s, volume=self.grain_volume,
                 delivered=delivered, held=held, drag_taken=drag_taken,
                 pressure_taken=pressure_taken, exact=cfg.exact_exchange,
+                responding=responding, extra=weight,
             )  # fmt: skip
             if two_way and self.self_disturbance is not None:
                 self.self_disturbance.record(

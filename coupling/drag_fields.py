@@ -10,6 +10,7 @@ import dolfinx
 import numba
 import numpy as np
 
+from coupling.deposit import deposit
 from coupling.exchange import hele_shaw_coefficient, implicit_drag_fields
 from coupling.fluid_sums import FluidReceived, PressureGradient
 
@@ -45,12 +46,28 @@ class DragFields:
         self.q_of_v[V.dofmap.list.ravel()] = Q.dofmap.list.ravel()
         self.pressure = PressureGradient(fluid, nodal_volume[self.q_of_v])
         self.received = FluidReceived(fluid, self.K_grains, self.us_grains)
+        self._solid = self._responding = None  # ``responding``'s scratch, built on first use
 
     def implicit(self, location, coefficient, velocity, nodal_volume) -> None:
         """The grains' K and u_s from their coefficients c_p (kg/s) and velocities (m/s)."""
         implicit_drag_fields(
             location, coefficient, velocity, nodal_volume, self.K_grains, self.us_grains,
             work=self._us_weight,
+        )  # fmt: skip
+
+    def responding(self, location, share, volume) -> None:
+        """The fluid's s_r (``fluid.responding_solid``) from the grains' responding shares R_p
+        (``coupling.response``) and volumes V_p (m^3; 2D m^2): at node n, (1 - phi_n) times
+        sum_p R_p V_p N_n(x_p) / sum_p V_p N_n(x_p), so that 0 <= s_r <= 1 - phi. Collective."""
+        fluid = self.fluid
+        if self._solid is None:
+            Q = fluid.phi.function_space
+            self._solid, self._responding = dolfinx.fem.Function(Q), dolfinx.fem.Function(Q)
+        deposit(location, volume, self._solid)
+        deposit(location, share * volume, self._responding)
+        _responding_kernel(
+            self._solid.x.array, self._responding.x.array, fluid.phi.x.array,
+            fluid.responding_solid.x.array,
         )  # fmt: skip
 
     def apply(self, enabled: bool, drag_parameters) -> None:
@@ -83,3 +100,11 @@ def _fluid_drag_kernel(K_grains, K_total, us_grains, q_of_v, drag, grain_velocit
         share = K_grains[q] / K_total[q] if K_total[q] > 0 else 0.0
         for d in range(dim):
             grain_velocity[dim * v + d] = us_grains[dim * v + d] * share
+
+
+@numba.njit(cache=True)
+def _responding_kernel(solid, responding, phi, out):
+    """out = (1 - phi) responding / solid where solid > 0, else 0 (shares clipped to [0, 1])."""
+    for n in range(out.shape[0]):
+        share = responding[n] / solid[n] if solid[n] > 0 else 0.0
+        out[n] = (1.0 - phi[n]) * min(max(share, 0.0), 1.0)

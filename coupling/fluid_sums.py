@@ -133,14 +133,18 @@ class PressureGradient:
         b.array[:] *= self._scale
         return self.G
 
-    def reaction(self, phi) -> np.ndarray:
-        """The pressure reaction the fluid takes, integral of (1 - phi) grad p (N; 2D N/m),
-        with ``phi`` the fluid's P1 porosity: sum_n (1 - phi_n) integral of N_n grad p. The
-        same sum as the fluid's, for any quadrature: 1 - phi = sum_n (1 - phi_n) N_n at every
-        point, and the projection uses the fluid's quadrature (collective)."""
+    def reaction(self, phi, responding=None) -> np.ndarray:
+        """The pressure reaction the fluid takes, integral of (1 - phi - s_r) grad p (N; 2D
+        N/m), with ``phi`` the fluid's P1 porosity and ``responding`` its s_r (None: 0):
+        sum_n (1 - phi_n - s_r,n) integral of N_n grad p. The same sum as the fluid's, for any
+        quadrature: 1 - phi - s_r = sum_n (1 - phi_n - s_r,n) N_n at every point, and the
+        projection uses the fluid's quadrature (collective)."""
         self.update()
         owned = self._owned
-        local = ((1.0 - phi.x.array[:owned])[:, None] * self._integral[: owned * self._dim]
+        solid = 1.0 - phi.x.array[:owned]
+        if responding is not None:
+            solid = solid - responding.x.array[:owned]
+        local = (solid[:, None] * self._integral[: owned * self._dim]
                  .reshape(owned, self._dim)).sum(axis=0)  # fmt: skip
         return self._comm.allreduce(local, MPI.SUM) if self._comm.size > 1 else local
 

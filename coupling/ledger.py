@@ -67,19 +67,23 @@ class MomentumExchange:
     def defect(self) -> float:
         return self.ledger.defect(self.debt.sum(axis=0))
 
-    def send(self, location, load) -> tuple[np.ndarray, np.ndarray]:
+    def send(self, location, load, extra=None) -> tuple[np.ndarray, np.ndarray]:
         """Deliver theta d_p of every located grain into the fluid's nodal ``load`` (a
-        dolfinx Function) and take it from its debt. Returns (the total sent, N; the mask of
-        the grains located on some rank)."""
+        dolfinx Function) and take it from its debt; ``extra`` (n, dim), N: forces delivered
+        with it, outside the debt (the responding grains' weight). Returns (the total sent, N;
+        the mask of the grains located on some rank)."""
         held = held_anywhere(location)
         sent, minus_sent = np.empty_like(self.debt), np.empty_like(self.debt)
         delivered = _send_kernel(self.debt, self.delivery, held, sent, minus_sent)
-        reaction_loads(location, minus_sent, load)  # f_n = sum_p theta d_p N_n(x_p)
+        if extra is not None:
+            minus_sent -= extra
+            delivered = delivered + _column_sums(np.where(held[:, None], extra, 0.0))
+        reaction_loads(location, minus_sent, load)  # f_n = sum_p (theta d_p + e_p) N_n(x_p)
         return delivered, held
 
     def settle(self, received, n_sub, pressure_force, fluid_at_grains, *, two_way, implicit,
                fluid_coefficient, u_s, volume, delivered, held, drag_taken, pressure_taken,
-               exact):  # fmt: skip
+               exact, responding=None, extra=None):  # fmt: skip
         """The end of a coupled step's exchange; returns (force the fluid received, force the
         grains received, N; 2D N/m) and updates the debts and the ledger.
 
@@ -97,6 +101,11 @@ class MomentumExchange:
                 debts carry the pressure force).
             exact: keep in the debts the first-order difference between the drag the fluid
                 took and the drag the grains received; False: count it as lost.
+            responding, extra: the shares R_p of their weight and pressure force that the
+                grains handed on to the fluid in its step (``coupling.response``) and the
+                weights R_p m_p g it got in its load (``send``'s ``extra``), or None: the fluid
+                took R_p (m_p g + F_p) for grain p besides its drag, and its pressure reaction
+                for the rest, (1 - R_p) V_p G.
         """
         at, ledger = fluid_at_grains, self.ledger
         owed, got = np.empty_like(received), np.empty_like(received)
@@ -105,6 +114,11 @@ class MomentumExchange:
             u_s if implicit else received, at.found, implicit, owed, got,
         )  # fmt: skip
         fluid_force = np.zeros(self.dim)
+        kept = pressure_force
+        if two_way and responding is not None:
+            handed = responding[:, None] * pressure_force
+            owed -= handed if extra is None else extra + handed  # taken besides the drag
+            kept = pressure_force - handed
         if two_way:
             fluid_force += delivered
             if drag_taken is not None:
@@ -117,7 +131,7 @@ class MomentumExchange:
             if pressure_taken is not None:
                 # the fluid took +V_p G^{n+1}(x_p) for grain p: no debt per grain
                 fluid_force += pressure_taken
-                pressure_sum = _column_sums(pressure_force)
+                pressure_sum = _column_sums(kept)
                 self.spread(-pressure_sum - pressure_taken, volume, held, self.debt)
             else:
                 self.debt -= pressure_force

@@ -12,6 +12,7 @@ function ``phi`` with phi^{n+1}.
 """
 
 import numba
+import numpy as np
 
 #: dense_relaxation's omega = this times phi / (1 - phi) (1 would be the stability limit)
 DENSE_RELAXATION_MARGIN = 0.8
@@ -38,6 +39,16 @@ class RelaxedPorosity:
     def from_config(cls, config) -> "RelaxedPorosity":
         """The update a ``CouplingConfig`` asks for."""
         return cls(config.porosity_relaxation, config.dense_relaxation)
+
+    def lag_gain(self, phi):
+        """m = omega (1 - phi) / phi, the gain of the porosity lag on a dense bed's velocity,
+        with this update's omega at porosity ``phi`` (an array; 0 where phi >= 1)."""
+        phi = np.minimum(np.asarray(phi, dtype=np.float64), 1.0)
+        solid = 1.0 - phi
+        omega = np.full_like(phi, self.relaxation)
+        if self.dense:
+            omega = np.minimum(omega, self.margin * phi / np.maximum(solid, 1e-300))
+        return omega * solid / np.maximum(phi, 1e-300)
 
     def __call__(self, field, location, grain_volume, phi) -> None:
         """Overwrite ``phi`` (the fluid's porosity, a dolfinx Function) with phi^{n+1}, from

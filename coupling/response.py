@@ -9,7 +9,9 @@ strategy of ``CoupledSimulation`` (its ``drag_response`` argument) with:
   kg/m) and the number of grain sub-steps;
 - ``observe(v_start, v_free, v_end)``: after the grain sub-steps, what the contacts did;
 - ``reset(n)``, ``keep(mask)``: a new set of grains, grains removed;
-- ``held``: the per-grain state it carries from step to step (checkpointed).
+- ``held``: the per-grain state it carries from step to step (checkpointed);
+- ``responding``: per grain, after ``coefficient``, the share R_p in [0, 1] of a force on the
+  grain that it hands on to the fluid through its drag within the step (0: it keeps it).
 """
 
 import numba
@@ -29,10 +31,21 @@ class GrainResponse:
     ``held``, is how much of its free velocity change the contacts took from grain p in the last
     step (``held_fraction``): a grain held still by its neighbours or a wall resists with its
     whole drag c_p.
+
+    The grains also hand on what else they receive within the step: a free grain's velocity
+    relaxes to u + (g + F_p / m_p) / K_p, so its mean drag is c_p S (u - v_p^n) - (1 - S)
+    (m_p g + F_p), F_p = -V_p grad p its pressure-gradient force. ``responding`` is R_p =
+    (1 - S)(1 - h_p), the share of m_p g + F_p that returns to the fluid (c_p (1 - R_p) is the
+    coefficient above); ``CoupledSimulation`` gives the fluid that share of the grains' weight
+    and pressure force in its own step (``CouplingConfig.pressure_response``). Without it a
+    dense bed of grains with h c_p / m_p of order 1-50 oscillates with period 2: the fluid's
+    pressure balances its drag alone, and the grains then receive (1 - phi) / phi times that as
+    pressure force on top of it.
     """
 
     def __init__(self):
         self.held = np.ones(0)
+        self.responding = np.zeros(0)
 
     def reset(self, n: int) -> None:
         """n grains, each counted as held (h_p = 1)."""
@@ -40,6 +53,8 @@ class GrainResponse:
 
     def keep(self, keep: np.ndarray) -> None:
         self.held = self.held[keep]
+        if self.responding.size:
+            self.responding = self.responding[keep]
 
     def observe(self, v_start, v_free, v_end) -> None:
         """Update h_p from the step's velocities: at its start, without contacts, at its end."""
@@ -53,18 +68,60 @@ class GrainResponse:
         powers = r[:, None] ** np.arange(1, n + 1)[None, :]  # NumPy's pow (not numba's)
         if n >= 8:  # NumPy's mean sums 8 or more terms pairwise
             S = np.mean(powers, axis=1)
+            self.responding = (1.0 - S) * (1.0 - self.held)
             return c * (S + (1.0 - S) * self.held)
         out = np.empty_like(c)
-        _response_kernel(c, powers, self.held, out)
+        self.responding = np.empty_like(c)
+        _response_kernel(c, powers, self.held, out, self.responding)
         return out
 
 
 class LockedResponse(GrainResponse):
     """c_p itself, as if the grains kept v_p^n through the step
-    (``CouplingConfig.grain_response = false``); h_p is still tracked."""
+    (``CouplingConfig.grain_response = false``); h_p is still tracked, R_p = 0."""
 
     def coefficient(self, c, dt: float, mass, substeps: int) -> np.ndarray:
+        self.responding = np.zeros(np.size(c))
         return np.array(c, dtype=np.float64)
+
+
+def needed_share(responding, phi, lag_gain) -> np.ndarray:
+    """Per grain, the share beta_p R_p of its response that the fluid must take for the coupled
+    step to damp with margin (``CouplingConfig.pressure_response = "needed"``).
+
+    One mode of a bed whose grains respond with R = 1 - S_eff (``GrainResponse.responding``):
+    the fluid's pressure balances its drag c (1 - R)(u - v_p^n) with a pressure term
+    (phi + beta R (1 - phi)) grad p, the porosity lag sets u^{n+1} = -m v_p^n (m
+    ``lag_gain``, docs/model.md section 5), and the grains' velocity changes per step by
+
+        G = -m + S (1 + m) (1 - X / (phi + beta X)),   X = R (1 - phi),   S = 1 - R.
+
+    beta = 0 (the fluid takes the drag alone) gives G below -1 in dense beds of grains with h c
+    / m of order 1-50; beta = 1 gives G in (-m, 1). ``needed_share`` takes the smallest beta in
+    [0, 1] with G >= -(1 + m) / 2, halfway between the porosity lag's own -m and -1: 0 in dilute
+    suspensions and for very stiff or very loose grains.
+
+    Args: responding (n,) R_p; phi (n,) the porosity at the grains; lag_gain (n,) m_p < 1.
+    """
+    out = np.empty(np.size(responding))
+    _needed_kernel(np.asarray(responding, np.float64), np.asarray(phi, np.float64),
+                   np.asarray(lag_gain, np.float64), out)  # fmt: skip
+    return out
+
+
+@numba.njit(cache=True)
+def _needed_kernel(responding, phi, lag_gain, out):
+    for i in range(out.shape[0]):
+        R, f, m = responding[i], phi[i], lag_gain[i]
+        X = R * (1.0 - f)
+        S = 1.0 - R
+        out[i] = 0.0
+        if X <= 0.0 or S <= 0.0:
+            continue
+        target = 0.5 * (1.0 + m)  # |G| allowed
+        A = 1.0 + (target - m) / (S * (1.0 + m))
+        beta = 1.0 / A - f / X
+        out[i] = R * min(max(beta, 0.0), 1.0)
 
 
 def held_fraction(v_before, v_free, v_after, previous) -> np.ndarray:
@@ -94,9 +151,10 @@ def _held_kernel(v_before, v_free, v_after, out):
 
 
 @numba.njit(cache=True)
-def _response_kernel(c, powers, held, out):
-    """``GrainResponse.coefficient``'s c (S + (1 - S) h) with S the row means of ``powers``, in
-    one pass and NumPy's arithmetic (rows of fewer than 8 terms, which it sums in order)."""
+def _response_kernel(c, powers, held, out, responding):
+    """``GrainResponse.coefficient``'s c (S + (1 - S) h) and R = (1 - S)(1 - h) with S the row
+    means of ``powers``, in one pass and NumPy's arithmetic (rows of fewer than 8 terms, which
+    it sums in order)."""
     n, m = powers.shape
     for i in range(n):
         s = 0.0
@@ -104,3 +162,4 @@ def _response_kernel(c, powers, held, out):
             s += powers[i, j]
         S = s / m
         out[i] = c[i] * (S + (1.0 - S) * held[i])
+        responding[i] = (1.0 - S) * (1.0 - held[i])

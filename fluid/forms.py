@@ -5,18 +5,20 @@ u = v / phi is the interstitial velocity; D/Dt is the backward Euler or BDF2 dif
 
 Momentum (3), per unit volume, with its strong residual R_v (sources included):
 
-    R_v = rho (Dv/Dt + grad(v) u + v div u) + phi^s grad p + G - f - f_g + K (u - u_s)
+    R_v = rho (Dv/Dt + grad(v) u + v div u) + P grad p + G - f - f_g + K (u - u_s)
 
-with the reduced gravity G = phi^s grad p_h - phi rho g (fluid/hydrostatic.py: p is the pressure
-less its hydrostatic part p_h; without the split, G = -phi rho g) and s = 1 when the grains'
-pressure-gradient force is implicit (its reaction (1 - phi) grad p is then in the equations),
-s = 0 otherwise.
+with the reduced gravity G = P grad p_h - phi rho g (fluid/hydrostatic.py: p is the pressure
+less its hydrostatic part p_h; without the split, G = -phi rho g). P = phi + s_r when the
+grains' pressure-gradient force is implicit: its reaction (1 - phi - s_r) grad p is then in the
+equations, s_r (``responding_solid``, 0 by default) the solid fraction of grains that follow the
+fluid within the step and so hand their pressure force back to it through their drag
+(``coupling.response``); P = 1 otherwise.
 
     momentum.time        (rho Dv/Dt, w)
     momentum.convection  (rho (grad(v) u + v div u), w)    (= (div(rho v v/phi) - v u.grad rho, w))
     momentum.viscous     (2 mu phi sym(grad u), grad w)
     momentum.pressure    -(p, div w)
-    momentum.grain_pressure -((1 - phi) grad p, w)   [grain_pressure_force = "implicit"]
+    momentum.grain_pressure -((1 - phi - s_r) grad p, w)   [grain_pressure_force = "implicit"]
     momentum.gravity     (G, w)
     momentum.body        -(f, w)                                  [a body force is given]
     momentum.drag        (K (u - u_s), w)                         [implicit grain drag]
@@ -84,6 +86,8 @@ class FormInputs:
     gravity: object  # Constant vector, m/s^2
     drag: object  # K, kg m^-3 s^-1 (P1)
     grain_velocity: object  # u_s, m/s (P1 vector)
+    #: s_r, the solid fraction whose pressure force returns to the fluid within the step (P1)
+    responding_solid: object | None = None
     load_density: object | None = None  # f_g, the grain load's lumped projection, N/m^3
     body_force: object | None = None  # f, N/m^3 (UFL vector)
     mass_source: object | None = None  # s_m, 1/s
@@ -157,9 +161,13 @@ def build_terms(f: FormInputs) -> dict[str, ufl.Form]:
     body = f.body_force
 
     implicit_grain_pressure = cfg.grain_pressure_force == "implicit"
+    s_r = f.responding_solid if implicit_grain_pressure else None
+    held_solid = None if s_r is None else 1 - phi - s_r  # keeps its pressure force
 
     def pressure_force(pressure):
-        return phi * ufl.grad(pressure) if implicit_grain_pressure else ufl.grad(pressure)
+        if not implicit_grain_pressure:
+            return ufl.grad(pressure)
+        return (phi if s_r is None else phi + s_r) * ufl.grad(pressure)
 
     p_h = f.hydrostatic
     reduced_gravity = -phi * rho * g if p_h is None else pressure_force(p_h) - phi * rho * g
@@ -179,7 +187,8 @@ def build_terms(f: FormInputs) -> dict[str, ufl.Form]:
     terms["momentum.viscous"] = ufl.inner(2 * mu * phi * ufl.sym(ufl.grad(u)), ufl.grad(w)) * dx
     terms["momentum.pressure"] = -p * ufl.div(w) * dx
     if implicit_grain_pressure:
-        terms["momentum.grain_pressure"] = -ufl.inner((1 - phi) * ufl.grad(p), w) * dx
+        solid = (1 - phi) if held_solid is None else held_solid
+        terms["momentum.grain_pressure"] = -ufl.inner(solid * ufl.grad(p), w) * dx
     terms["momentum.gravity"] = ufl.inner(reduced_gravity, w) * dx
     if body is not None:
         terms["momentum.body"] = -ufl.inner(body, w) * dx_src

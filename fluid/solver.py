@@ -312,6 +312,10 @@ class FluidSolver:
         phi, phi_n: porosity at the new and previous time level.
         load: nodal grain load (a dual vector, N), subtracted from the momentum residual.
         drag: implicit drag coefficient K, kg m^-3 s^-1.  grain_velocity: u_s, m/s.
+        responding_solid: s_r, the solid volume fraction, in [0, 1 - phi], of grains that follow
+            the fluid within the step, whose pressure-gradient force then returns to the fluid
+            through their drag (0 unless the coupling sets it; None with
+            ``grain_pressure_force = "load"``).
     Outputs: ``v``, ``p``, ``a`` (None with one fluid), updated after every step; ``t``, s.
     """
 
@@ -340,6 +344,9 @@ class FluidSolver:
         self.load = dolfinx.fem.Function(V, name="grain_load")
         self.drag = dolfinx.fem.Function(Q, name="drag_coefficient")
         self.grain_velocity = dolfinx.fem.Function(V, name="grain_velocity")
+        self.responding_solid = None  # s_r, with the grains' pressure force implicit
+        if config.grain_pressure_force == "implicit":
+            self.responding_solid = dolfinx.fem.Function(Q, name="responding_solid")
         stab = config.stabilisation
         self.load_density = None  # the load's lumped projection f_n / V_n in R_v, N/m^3
         if stab.load_in_residual and (stab.pspg or stab.supg):
@@ -397,6 +404,7 @@ class FluidSolver:
             gravity=self.gravity,
             drag=self.drag,
             grain_velocity=self.grain_velocity,
+            responding_solid=self.responding_solid,
             load_density=self.load_density,
             body_force=src.get("momentum"),
             mass_source=src.get("mass"),

@@ -50,6 +50,7 @@ BAD = [
     ("air_injection", ["time.grain_substeps=0"], "time.grain_substeps"),
     ("air_injection", ["coupling.porosity_floor=0"], "coupling.porosity_floor"),
     ("air_injection", ['coupling.drag_law="wen_yuu"'], "coupling.drag_law"),
+    ("air_injection", ['coupling.pressure_response="half"'], "coupling.pressure_response"),
     ("air_injection", ["coupling.hele_shaw_gap=-1"], "coupling.hele_shaw_gap"),
     ("air_injection", ["coupling.debt_delivery=2"], "coupling.debt_delivery"),
     ("air_injection", ["fluid.beta=-1"], "fluid.beta"),

@@ -3,7 +3,8 @@
 Where does the bed stop letting the gas through and start being lifted? Each run is the demo's
 default scene (demos/air_injection.py, 2 mm grains, 3D-equivalent voidage) for ``--t-end``
 seconds at one flow rate (0.25 to 10 times the default's); the JSON records, per flow rate,
-Q / (h W) (the displaced liquid's superficial velocity before breakthrough, m/s) over the bed's
+Q / (h W) (the displaced liquid's superficial velocity before breakthrough, m/s; h the case's
+flow depth) over the bed's
 u_mf (``coupling.closed_forms.minimum_fluidisation_velocity`` with the case's drag voidage, at
 the deposited bed's porosity), the gas reached above the bed (emission points), the invaded
 bed fraction, the mean grain displacement over the diameter, the fluidised grains (all, above
@@ -40,7 +41,7 @@ except ImportError:
 from mpi4py import MPI
 
 HERE = Path(__file__).resolve().parent
-from coupling.cli import demo_main  # noqa: E402
+from coupling.cli import demo_main, make_scene  # noqa: E402
 from coupling.closed_forms import minimum_fluidisation_velocity  # noqa: E402
 from coupling.scenes import air_injection as demo  # noqa: E402
 
@@ -64,23 +65,29 @@ def main(argv=None) -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE",
         help="a scene value for every run, as the demos take it (repeatable)",
     )  # fmt: skip
+    p.add_argument("--factors", default=None,
+                   help="comma-separated multiples of the case's flow rate (default: "
+                   + ",".join(f"{f:g}" for f in FACTORS) + ")")  # fmt: skip
     p.add_argument("--plate-frictions", default="0", help="comma-separated plate frictions")
     p.add_argument("--janssen", type=float, default=1.0, help="Janssen coefficient K")
     p.add_argument("--figure", default=None, help="regime map PNG (with --plate-frictions)")
     args = p.parse_args(argv)
     comm = MPI.COMM_WORLD
     factors = (1.0, 10.0) if args.quick else FACTORS
+    if args.factors:
+        factors = tuple(float(v) for v in args.factors.split(","))
     frictions = [float(v) for v in args.plate_frictions.split(",")]
     t_end = args.t_end or (0.1 if args.quick else 1.5)
-    case = demo.Case().resolved()
+    # the case the --set values make (the preset's flow rate, grains, cell and depth)
+    case = make_scene(demo.Case, demo.build_scene, sets=args.set).case.resolved()
     rows = []
     tmp = tempfile.TemporaryDirectory() if comm.rank == 0 else None
     folder = Path(comm.bcast(tmp.name if tmp else None, root=0))
     grid = [(factor, mu) for mu in frictions for factor in factors]
     for k, (factor, mu) in enumerate(grid):
         q = factor * case.flow_rate
-        sets = [f"case.flow_rate={q}", f"case.t_end={t_end}", "case.snapshots=1",
-                f"case.plate_friction={mu}", f"case.janssen={args.janssen}", *args.set]  # fmt: skip
+        sets = [*args.set, f"case.flow_rate={q}", f"case.t_end={t_end}", "case.snapshots=1",
+                f"case.plate_friction={mu}", f"case.janssen={args.janssen}"]  # fmt: skip
         argv = ["--out", str(folder / f"run{k}")] + [x for s in sets for x in ("--set", s)]
         start = time.perf_counter()
         summary = demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv)
@@ -89,7 +96,7 @@ def main(argv=None) -> None:
             "di_felice", 2, 2 * case.radius, case.grain_density, case.liquid_density,
             case.liquid_viscosity, summary["bed_porosity"], case.drag_voidage,
         )  # fmt: skip
-        displaced = q * 1e-3 / 60 / case.gap / case.width
+        displaced = q * 1e-3 / 60 / case.depth() / case.width
         row = {"flow_rate_L_per_min": q, "factor": factor, "plate_friction": mu,
                "janssen": args.janssen, "displaced_liquid_velocity": displaced,
                "bed_porosity": summary["bed_porosity"], "u_mf": u_mf,
@@ -102,7 +109,7 @@ def main(argv=None) -> None:
         tmp.cleanup()
         out = {
             "benchmark": "air_injection_flow_rate",
-            "scene": "demos/air_injection.py default preset, t_end set",
+            "scene": "demos/air_injection.py, the sets below, t_end set",
             "t_end": t_end,
             "sets": args.set,
             "u_mf_note": "di_felice, the deposited bed's area porosity, the case's drag voidage, "

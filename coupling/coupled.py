@@ -143,7 +143,8 @@ class CoupledSimulation:
         cfg = self.config
         return (cfg.two_way and cfg.implicit_drag and cfg.grain_response
                 and cfg.pressure_response != "off"
-                and self.fluid.responding_solid is not None)  # fmt: skip
+                and self.fluid.responding_solid is not None
+                and hasattr(self.response, "responding"))  # fmt: skip
 
     @property
     def coupled(self) -> bool:
@@ -267,7 +268,7 @@ class CoupledSimulation:
                     self.set_implicit_drag(K_fluid)
                     u_s = st.v.copy()
                     if self.returns_pressure:
-                        responding = self.response.responding.copy()
+                        responding = np.array(self.response.responding, dtype=np.float64)
                         if cfg.pressure_response == "needed":
                             lag = getattr(self.porosity_update, "lag_gain", None)
                             phi_p = np.where(at_start.found, at_start.phi, 1.0)

@@ -127,7 +127,9 @@ class MomentumExchange:
             if exact or not implicit:
                 self.debt += owed
             else:
-                ledger.lost += owed.sum(axis=0)  # a first-order defect, dropped
+                # what the fluid's implicit terms did not take (with pressure_response = "off"
+                # or "needed", also the untaken share of the grains' response), dropped
+                ledger.lost += owed.sum(axis=0)
             if pressure_taken is not None:
                 # the fluid took +V_p G^{n+1}(x_p) for grain p: no debt per grain
                 fluid_force += pressure_taken

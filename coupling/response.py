@@ -50,6 +50,7 @@ class GrainResponse:
     def reset(self, n: int) -> None:
         """n grains, each counted as held (h_p = 1)."""
         self.held = np.ones(n)
+        self.responding = np.zeros(n)
 
     def keep(self, keep: np.ndarray) -> None:
         self.held = self.held[keep]
@@ -99,7 +100,8 @@ def needed_share(responding, phi, lag_gain) -> np.ndarray:
     beta = 0 (the fluid takes the drag alone) gives G below -1 in dense beds of grains with h c
     / m of order 1-50; beta = 1 gives G in (-m, 1). ``needed_share`` takes the smallest beta in
     [0, 1] with G >= -(1 + m) / 2, halfway between the porosity lag's own -m and -1: 0 in dilute
-    suspensions and for very stiff or very loose grains.
+    suspensions and for very stiff or very loose grains; 1 where no beta reaches it (m > 1, a
+    porosity lag unstable by itself).
 
     Args: responding (n,) R_p; phi (n,) the porosity at the grains; lag_gain (n,) m_p < 1.
     """
@@ -119,8 +121,8 @@ def _needed_kernel(responding, phi, lag_gain, out):
         if X <= 0.0 or S <= 0.0:
             continue
         target = 0.5 * (1.0 + m)  # |G| allowed
-        A = 1.0 + (target - m) / (S * (1.0 + m))
-        beta = 1.0 / A - f / X
+        A = 1.0 + (target - m) / (S * (1.0 + m))  # G >= -target where X / (phi + beta X) <= A
+        beta = 1.0 if A <= 0.0 else 1.0 / A - f / X  # A <= 0 (m > 1): none reaches it
         out[i] = R * min(max(beta, 0.0), 1.0)
 
 

@@ -94,3 +94,7 @@ def test_the_needed_share_is_the_smallest_that_damps_with_margin():
     assert G_off[0] < -1.6
     share = needed_share([0.85], [0.165], [0.8])[0] / 0.85
     assert 0.3 < share < 0.7
+    # a porosity lag unstable by itself (m > 1): no share reaches the target, the fluid takes all
+    R, phi, m = np.array([0.92]), np.array([0.89]), np.array([2.25])
+    assert needed_share(R, phi, m)[0] == R[0]
+    assert step_gain(R, phi, m, R)[0] > step_gain(R, phi, m, 0 * R)[0]

@@ -22,6 +22,16 @@ displacement against Q / (h W u_mf) and the plate friction.
     .venv/bin/python bench/air_injection_flow_rate.py --t-end 3 --plate-frictions 0,0.3,1 \
         --out bench/results/air_injection_regimes.json \
         --figure docs/figures/air_injection_regimes.png
+
+``--set`` values apply to every run and set the case (its flow rate is the one the factors
+multiply): the paper's grains in a 4 mm cell, 0.25 to 10 times the paper's displaced-liquid
+velocity,
+
+    .venv/bin/python bench/air_injection_flow_rate.py --t-end 1.5 --factors 0.25,1,4,10 \
+        --plate-frictions 0,0.3,1 --set 'case.preset="paper"' --set case.width=0.004 \
+        --set case.height=0.012 --set case.bed_height=0.005 --set case.cell_size=5e-4 \
+        --set case.flow_rate=0.02 --out bench/results/air_injection_regimes_paper.json \
+        --figure docs/figures/air_injection_regimes_paper.png
 """
 
 import argparse
@@ -88,6 +98,10 @@ def main(argv=None) -> None:
         q = factor * case.flow_rate
         sets = [*args.set, f"case.flow_rate={q}", f"case.t_end={t_end}", "case.snapshots=1",
                 f"case.plate_friction={mu}", f"case.janssen={args.janssen}"]  # fmt: skip
+        if case.bed_file and mu > 0:  # a bed between plates is another bed file
+            bed = Path(case.bed_file)
+            plated = bed.with_name(f"{bed.stem}_plates_{mu:g}_{args.janssen:g}{bed.suffix}")
+            sets.append(f"case.bed_file={json.dumps(str(plated))}")
         argv = ["--out", str(folder / f"run{k}")] + [x for s in sets for x in ("--set", s)]
         start = time.perf_counter()
         summary = demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv)

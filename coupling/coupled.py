@@ -267,21 +267,12 @@ class CoupledSimulation:
                     K_fluid = self.response.coefficient(c_start, dt, st.m, self.grain_substeps_last)
                     self.set_implicit_drag(K_fluid)
                     u_s = st.v.copy()
-                    if self.returns_pressure:
-                        responding = np.array(self.response.responding, dtype=np.float64)
-                        if cfg.pressure_response == "needed":
-                            lag = getattr(self.porosity_update, "lag_gain", None)
-                            phi_p = np.where(at_start.found, at_start.phi, 1.0)
-                            m = lag(phi_p) if lag is not None else (1 - phi_p) / phi_p
-                            responding = needed_share(responding, phi_p, m)
-                        responding[location.outside] = 0.0
-                        if not responding.any():  # (replicated: every rank agrees)
-                            responding = None
+                    responding = self._responding_shares(at_start, location)
                     if responding is not None:
                         self.drag_fields.responding(location, responding, self.grain_volume)
                         weight = (responding * st.m)[:, None] * gravity[None, :]
-                    elif self.fluid.responding_solid is not None:
-                        self.fluid.responding_solid.x.array[:] = 0.0
+                    elif fluid.responding_solid is not None:
+                        fluid.responding_solid.x.array[:] = 0.0
                 self.drag_fields.apply(cfg.implicit_drag, self.drag_parameters)
                 delivered, held = self.exchange.send(location, fluid.load, extra=weight)
         with self.timer("fluid"):
@@ -318,7 +309,7 @@ class CoupledSimulation:
             pressure_taken = None
             if two_way and fluid.config.grain_pressure_force == "implicit":
                 pressure_taken = self.drag_fields.pressure.reaction(
-                    fluid.phi, fluid.responding_solid if responding is not None else None
+                    fluid.phi, fluid.responding_solid
                 )
             fluid_force, grain_force = self.exchange.settle(
                 received, n_sub, pressure_force, at_new, two_way=two_way, implicit=implicit,
@@ -341,6 +332,21 @@ class CoupledSimulation:
         )  # fmt: skip
 
     # ------------------------------------------------------------------ pieces of a step
+    def _responding_shares(self, at_start, location) -> np.ndarray | None:
+        """Per grain, the share of its weight and pressure force the fluid's step takes
+        (``CouplingConfig.pressure_response``; after ``response.coefficient``), or None where
+        it takes none (the same answer on every rank: the shares are replicated)."""
+        if not self.returns_pressure:
+            return None
+        responding = np.array(self.response.responding, dtype=np.float64)
+        if self.config.pressure_response == "needed":
+            lag = getattr(self.porosity_update, "lag_gain", None)
+            phi_p = np.where(at_start.found, at_start.phi, 1.0)
+            m = lag(phi_p) if lag is not None else (1 - phi_p) / phi_p
+            responding = needed_share(responding, phi_p, m)
+        responding[location.outside] = 0.0
+        return responding if responding.any() else None
+
     @property
     def debt(self) -> np.ndarray:
         """Per grain, the force d_p owed to the fluid (N; 2D N/m; ``coupling.ledger``)."""

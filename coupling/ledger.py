@@ -103,9 +103,9 @@ class MomentumExchange:
                 took and the drag the grains received; False: count it as lost.
             responding, extra: the shares R_p of their weight and pressure force that the
                 grains handed on to the fluid in its step (``coupling.response``) and the
-                weights R_p m_p g it got in its load (``send``'s ``extra``), or None: the fluid
-                took R_p (m_p g + F_p) for grain p besides its drag, and its pressure reaction
-                for the rest, (1 - R_p) V_p G.
+                weights R_p m_p g it got in its load (``send``'s ``extra``), both or neither
+                (None): the fluid took R_p (m_p g + F_p) for grain p besides its drag, and its
+                pressure reaction for the rest, (1 - R_p) V_p G.
         """
         at, ledger = fluid_at_grains, self.ledger
         owed, got = np.empty_like(received), np.empty_like(received)
@@ -117,7 +117,7 @@ class MomentumExchange:
         kept = pressure_force
         if two_way and responding is not None:
             handed = responding[:, None] * pressure_force
-            owed -= handed if extra is None else extra + handed  # taken besides the drag
+            owed -= extra + handed  # what the fluid took for grain p besides its drag
             kept = pressure_force - handed
         if two_way:
             fluid_force += delivered

@@ -40,15 +40,13 @@ class RelaxedPorosity:
         """The update a ``CouplingConfig`` asks for."""
         return cls(config.porosity_relaxation, config.dense_relaxation)
 
-    def lag_gain(self, phi):
+    def lag_gain(self, phi) -> np.ndarray:
         """m = omega (1 - phi) / phi, the gain of the porosity lag on a dense bed's velocity,
         with this update's omega at porosity ``phi`` (an array; 0 where phi >= 1)."""
-        phi = np.minimum(np.asarray(phi, dtype=np.float64), 1.0)
-        solid = 1.0 - phi
-        omega = np.full_like(phi, self.relaxation)
-        if self.dense:
-            omega = np.minimum(omega, self.margin * phi / np.maximum(solid, 1e-300))
-        return omega * solid / np.maximum(phi, 1e-300)
+        phi = np.ascontiguousarray(phi, dtype=np.float64)
+        out = np.empty_like(phi)
+        _lag_kernel(phi, self.relaxation, self.dense, self.margin, out)
+        return out
 
     def __call__(self, field, location, grain_volume, phi) -> None:
         """Overwrite ``phi`` (the fluid's porosity, a dolfinx Function) with phi^{n+1}, from
@@ -60,11 +58,27 @@ class RelaxedPorosity:
 
 
 @numba.njit(cache=True)
+def _omega(phi, relaxation, dense_relaxation, margin):
+    """omega at porosity phi: ``relaxation``, capped at margin phi / (1 - phi) where phi < 1 if
+    ``dense_relaxation``."""
+    if dense_relaxation and phi < 1.0:
+        return min(relaxation, margin * phi / (1.0 - phi))
+    return relaxation
+
+
+@numba.njit(cache=True)
 def _relax_kernel(old, phi, relaxation, dense_relaxation, margin):
-    """phi <- old + omega (phi - old), omega = ``relaxation``, capped at margin old / (1 - old)
-    where old < 1 if ``dense_relaxation``."""
+    """phi <- old + omega (phi - old), omega = ``_omega(old)``."""
     for n in range(old.shape[0]):
-        omega = relaxation
-        if dense_relaxation and old[n] < 1.0:
-            omega = min(omega, margin * old[n] / (1.0 - old[n]))
+        omega = _omega(old[n], relaxation, dense_relaxation, margin)
         phi[n] = old[n] + omega * (phi[n] - old[n])
+
+
+@numba.njit(cache=True)
+def _lag_kernel(phi, relaxation, dense_relaxation, margin, out):
+    """out = _omega(phi) (1 - phi) / phi where 0 < phi < 1, else 0."""
+    for n in range(phi.shape[0]):
+        f = phi[n]
+        out[n] = 0.0
+        if 0.0 < f < 1.0:
+            out[n] = _omega(f, relaxation, dense_relaxation, margin) * (1.0 - f) / f

@@ -62,7 +62,8 @@ KEYS = (
     "emission_points", "invaded_bed_fraction", "mean_displacement_over_diameter",
     "max_displacement", "fluidised_grains", "fluidised_above_inlet", "lifted_grains",
     "gas_escaped", "gas_injected", "gas_volume_balance_error", "gauss_seidel_cap_hits",
-    "fluid_step_failures", "a_min", "a_max",
+    "fluid_step_failures", "a_min", "a_max", "invaded_volume", "invaded_height", "invaded_width",
+    "failure",
 )  # fmt: skip
 
 

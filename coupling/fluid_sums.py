@@ -39,7 +39,9 @@ def _fluid_dx(fluid):
 
 
 class PressureGradient:
-    """G: the P1 nodal projection of grad p, G_n = (1/V_n) integral of N_n grad p (lumped L2).
+    """G: the P1 nodal projection of grad p, G_n = (1/V_n) integral of N_n grad p (lumped L2);
+    with the bed's capillary closure, of the pore-pressure gradient grad p - X grad S_w
+    (fluid/bed_capillarity.py), whose reaction the fluid takes with the same solid share.
 
     With the fluid's own quadrature, integral of (1 - phi) grad p = sum_n (1 - phi_n) V_n G_n =
     sum_p V_p G(x_p) whenever 1 - phi_n = S_n / V_n (no clipping): the pressure reaction the
@@ -98,6 +100,13 @@ class PressureGradient:
             w = ufl.TestFunction(V)
             self._hydrostatic_form = dolfinx.fem.form(ufl.inner(ufl.grad(self._p_h), w) * dx)
             self._hydrostatic_part = np.zeros_like(self.G.x.array)
+        closure = getattr(fluid, "bed_capillarity", None)
+        self._capillary_form = None
+        if closure is not None:  # -X grad S_w joins grad p (fluid/bed_capillarity.py)
+            w = ufl.TestFunction(V)
+            self._capillary_form = dolfinx.fem.form(ufl.inner(closure.solid_gradient(), w) * dx)
+            self._potential = closure.potential.x.array
+            self._capillary_part = np.zeros_like(self.G.x.array)
         self._built_from = None
         self._comm = fluid.comm
 
@@ -107,6 +116,8 @@ class PressureGradient:
         first finds the state of the previous step's second). Collective: the ranks decide
         together (a rank whose own entries did not change still joins the scatters)."""
         inputs = [self._U] + ([] if self._p_h is None else [self._p_h.x.array])
+        if self._capillary_form is not None:
+            inputs.append(self._potential)
         same = self._built_from is not None and all(
             np.array_equal(a, b) for a, b in zip(inputs, self._built_from, strict=True)
         )
@@ -127,6 +138,10 @@ class PressureGradient:
         )  # fmt: skip
         if self._p_h is not None:
             b.array[:] += self._hydrostatic_part
+        if self._capillary_form is not None:
+            self._capillary_part[:] = 0.0
+            dolfinx.fem.assemble_vector(self._capillary_part, self._capillary_form)
+            b.array[:] += self._capillary_part
         b.scatter_reverse(dolfinx.la.InsertMode.add)
         b.scatter_forward()
         self._integral[:] = b.array

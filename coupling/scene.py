@@ -232,7 +232,7 @@ def _check_between_sections(scene: "Scene") -> None:
             )
     if scene.adapt is not None:
         _check_adapt(scene)
-    if fluid is not None and fluid.surface_tension > 0:
+    if fluid is not None and fluid.interface_force:
         _check_capillary_step(scene)
 
 

@@ -320,6 +320,66 @@ class SolverConfig:
 
 
 @dataclass(frozen=True)
+class BedCapillarity:
+    """The capillary-pressure closure inside the bed (fluid/bed_capillarity.py): the pores'
+    menisci, far below the mesh, hold p_c(S_w, phi) = p_e(phi) s(S_w) between the fluids, with
+    the entry pressure p_e = J sigma cos(theta) sqrt(180) (1 - phi) / (d phi) (Leverett's
+    scaling with the Kozeny-Carman permeability); sigma is ``fluid.surface_tension``.
+
+    Attributes:
+        law: ``"none"`` (no closure), ``"entry"`` (s = 1), ``"brooks_corey"``
+            (s = S_e^(-1/pore_size_index)) or ``"van_genuchten"``
+            (s = (S_e^(-1/m) - 1)^(1/n), m = 1 - 1/n).
+        contact_angle: of the wetting phase on the grains, degrees, in [0, 180].
+        grain_diameter: d, m, > 0.
+        leverett_j: J, Leverett's dimensionless capillary pressure at entry, > 0.
+        pore_size_index: Brooks-Corey's lambda, > 0.
+        van_genuchten_n: van Genuchten's n, > 1.
+        residual_saturation: S_r of the wetting phase, in [0, 1).
+        saturation_floor: S_e is kept above it, in (0, 1) (the laws diverge as S_e -> 0).
+        wetting_phase: the wetting phase's name (``""``: the first phase).
+    """
+
+    law: Literal["none", "entry", "brooks_corey", "van_genuchten"] = "none"
+    contact_angle: float = 0.0
+    grain_diameter: float = 0.0
+    leverett_j: float = 0.0
+    pore_size_index: float = 0.0
+    van_genuchten_n: float = 0.0
+    residual_saturation: float = 0.0
+    saturation_floor: float = 0.01
+    wetting_phase: str = ""
+
+    def __post_init__(self):
+        laws = ("none", "entry", "brooks_corey", "van_genuchten")
+        check("law", self.law in laws, f"one of {laws}", self.law)
+        angle = self.contact_angle
+        check("contact_angle", math.isfinite(angle) and 0 <= angle <= 180, "in [0, 180] degrees",
+              angle)  # fmt: skip
+        check("residual_saturation",
+              math.isfinite(self.residual_saturation) and 0 <= self.residual_saturation < 1,
+              "in [0, 1)", self.residual_saturation)  # fmt: skip
+        check("saturation_floor",
+              math.isfinite(self.saturation_floor) and 0 < self.saturation_floor < 1,
+              "in (0, 1)", self.saturation_floor)  # fmt: skip
+        if self.law == "none":
+            return
+        needs = {"grain_diameter": (self.grain_diameter, 0.0, "> 0 m"),
+                 "leverett_j": (self.leverett_j, 0.0, "> 0")}  # fmt: skip
+        if self.law == "brooks_corey":
+            needs["pore_size_index"] = (self.pore_size_index, 0.0, "> 0")
+        if self.law == "van_genuchten":
+            needs["van_genuchten_n"] = (self.van_genuchten_n, 1.0, "> 1")
+        for name, (value, bound, valid) in needs.items():
+            check(name, math.isfinite(value) and value > bound,
+                  f"{valid} for the {self.law!r} law", value)  # fmt: skip
+
+    @property
+    def active(self) -> bool:
+        return self.law != "none"
+
+
+@dataclass(frozen=True)
 class FluidConfig:
     """The fluid section of a scene.
 
@@ -368,6 +428,8 @@ class FluidConfig:
     hydrostatic_split: bool = True
     surface_tension: float = 0.0
     curvature_smoothing: float = 0.0
+    resolved_surface_tension: bool = True
+    bed_capillarity: BedCapillarity = BedCapillarity()
 
     def __post_init__(self):
         if len(self.phases) not in (1, 2):
@@ -412,12 +474,28 @@ class FluidConfig:
                 f"surface_tension: needs two phases (the interface between them); the scene "
                 f"has one (got {sigma!r} N/m)"
             )
+        closure = self.bed_capillarity
+        if closure.active and not (self.two_fluids and sigma > 0):
+            raise ValueError(
+                f"bed_capillarity.law: {closure.law!r} needs two phases and surface_tension > 0 "
+                f"N/m (sigma of the pair; got {len(self.phases)} phase(s), sigma {sigma!r})"
+            )
+        if closure.wetting_phase and closure.wetting_phase not in [p.name for p in self.phases]:
+            raise ValueError(
+                f"bed_capillarity.wetting_phase: must name a phase "
+                f"{[p.name for p in self.phases]} (got {closure.wetting_phase!r})"
+            )
 
     __hash__ = hash_fields  # boundaries is a dict
 
     @property
     def two_fluids(self) -> bool:
         return len(self.phases) == 2
+
+    @property
+    def interface_force(self) -> bool:
+        """Whether the continuum surface force is built."""
+        return self.surface_tension > 0 and self.resolved_surface_tension
 
     def phase_concentration(self, phase: str) -> str:
         """The concentration expression of what enters through a boundary with ``phase``."""

@@ -23,6 +23,7 @@ fluid within the step and so hand their pressure force back to it through their 
     momentum.body        -(f, w)                                  [a body force is given]
     momentum.drag        (K (u - u_s), w)                         [implicit grain drag]
     momentum.surface_tension -(P sigma kappa grad a, w)              [surface_tension > 0]
+    momentum.capillary_pressure ((1 - phi - s_r) X grad S_w, w)      [bed_capillarity, implicit]
     momentum.outlet      <(p_out - p_h) n, w> on outlets
     momentum.backflow    -<rho (u.n)_- u, w> on outlets            [stabilisation.backflow]
     momentum.supg        sum_e tau_s (R_v, grad(w) u)_e           [stabilisation.supg]
@@ -32,6 +33,11 @@ The surface tension (two fluids, fluid/capillarity.py) is the continuum surface 
 sigma kappa grad a, kappa the interface's curvature from the previous step's a; it takes the
 pressure's share P of the fluid, so that sigma kappa a with kappa constant is balanced exactly by
 a P1 pressure; R_v then also holds -P sigma kappa grad a.
+
+The bed's capillary-pressure closure (fluid/bed_capillarity.py) adds -X(S_w) grad S_w to the
+pore-pressure gradient the grains feel (S_w the wetting phase's fraction, a or 1 - a); with the
+implicit grain pressure force its reaction enters here like the pressure's, with the same solid
+share (and in R_v); with ``"load"`` it reaches the fluid through the grains' nodal load.
 
 The viscous part of R_v is left out: it vanishes for P1 with uniform phi and mu.
 The nodal grain load f_n (a dual vector, N) is subtracted from the assembled momentum rows in
@@ -105,6 +111,7 @@ class FormInputs:
     source_degree: int = 4
     curvature: object | None = None  # kappa, 1/m (P1), with surface tension
     surface_tension: object | None = None  # sigma, N/m (Constant), with surface tension
+    bed_capillarity: object | None = None  # fluid.bed_capillarity.BedCapillarity, or None
     #: set by build_terms with ``stabilisation.cellwise``: the DG0 parameters, whose
     #: ``update()`` the solver calls before each attempt (after setting dt and the states)
     cellwise: CellwiseParameters | None = None
@@ -190,6 +197,11 @@ def build_terms(f: FormInputs) -> dict[str, ufl.Form]:
         share = (phi if s_r is None else phi + s_r) if implicit_grain_pressure else 1
         capillary = share * f.surface_tension * f.curvature * ufl.grad(a)
         R_v = R_v - capillary
+    capillary_pressure = None
+    if f.bed_capillarity is not None and a is not None and implicit_grain_pressure:
+        solid = (1 - phi) if held_solid is None else held_solid
+        capillary_pressure = solid * f.bed_capillarity.solid_gradient()
+        R_v = R_v - capillary_pressure
     R_m = ddt(phi, phi_n, phi_nm1) + ufl.div(v) - s_m
 
     terms: dict[str, ufl.Form] = {}
@@ -208,6 +220,8 @@ def build_terms(f: FormInputs) -> dict[str, ufl.Form]:
     terms["momentum.drag"] = f.drag * ufl.inner(u - f.grain_velocity, w) * dx
     if capillary is not None:
         terms["momentum.surface_tension"] = -ufl.inner(capillary, w) * dx
+    if capillary_pressure is not None:
+        terms["momentum.capillary_pressure"] = -ufl.inner(capillary_pressure, w) * dx
     for ds_out, pressure in f.outlets:
         terms.setdefault("momentum.outlet", 0)
         p_out = pressure if p_h is None else pressure - p_h

@@ -16,6 +16,7 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from fluid.bed_capillarity import BedCapillarity
 from fluid.boundary import build_boundaries
 from fluid.capillarity import InterfaceCurvature, capillary_time_step, cell_size
 from fluid.config import FluidConfig
@@ -388,7 +389,7 @@ class FluidSolver:
         self.capillarity = None  # the interface's curvature, with surface tension
         self.capillary_dt = np.inf  # s, the capillary time-step limit
         sigma = None
-        if config.surface_tension > 0:
+        if config.interface_force:
             self.capillarity = InterfaceCurvature(
                 mesh, self.parts(self.U_n)[2], config.quadrature_degree,
                 config.curvature_smoothing,
@@ -398,6 +399,15 @@ class FluidSolver:
             self.capillary_dt = capillary_time_step(
                 p1.density, p2.density, config.surface_tension, cell_size(mesh)
             )
+        #: the capillary-pressure closure inside the bed, or None
+        self.bed_capillarity = None
+        closure = config.bed_capillarity
+        if closure.active:
+            wetting = closure.wetting_phase or config.phases[0].name
+            self.bed_capillarity = BedCapillarity(
+                closure, config.surface_tension, wetting == config.phases[0].name, Q
+            )
+            self._update_bed_capillarity()
         x = ufl.SpatialCoordinate(mesh)
         src = sources(x, self.time) if sources is not None else {}
         unknown = set(src) - {"momentum", "mass", "concentration", "concentration_flux"}
@@ -429,6 +439,7 @@ class FluidSolver:
             hydrostatic=None if self.hydrostatic is None else self.hydrostatic.p_h,
             curvature=None if self.capillarity is None else self.capillarity.curvature,
             surface_tension=sigma,
+            bed_capillarity=self.bed_capillarity,
         )
         self.terms = build_terms(inputs)
         self._cellwise = inputs.cellwise  # DG0 tau and YZbeta, refreshed before each attempt
@@ -581,6 +592,7 @@ class FluidSolver:
                 self.U.x.array[self._maps[1]] -= self._p_h1.x.array
         self.U_n.x.array[:] = self.U.x.array
         self.U_nm1.x.array[:] = self.U.x.array
+        self._update_bed_capillarity()
         self._update_views()
 
     # ----------------------------------------------------------------- restart
@@ -635,6 +647,7 @@ class FluidSolver:
             self.U_n.x.array[:] = self.U_nm1.x.array
             self._update_hydrostatic()
             self.U_n.x.array[:] = current
+        self._update_bed_capillarity()
         self._update_views()
 
     def _state_parts(self):
@@ -808,6 +821,7 @@ class FluidSolver:
             self._update_hydrostatic()
         if self.capillarity is not None:
             self.capillarity.update()
+        self._update_bed_capillarity()
         if self._cellwise is not None:
             self._cellwise.update()
         if self.factorisation is not None:
@@ -844,6 +858,11 @@ class FluidSolver:
         self.steps_done += 1
         self._update_views()
         return True, its, lin, reason
+
+    def _update_bed_capillarity(self):
+        """The closure's potential from the previous step's a (explicit, like the curvature)."""
+        if self.bed_capillarity is not None:
+            self.bed_capillarity.update(self.U_n.x.array[self._maps[2]])
 
     def _update_views(self):
         self.v.x.array[:] = self.U.x.array[self._maps[0]]

@@ -130,6 +130,30 @@ BAD = [
     ("settling", ["fluid.surface_tension=0.07"], "fluid.surface_tension"),
     (
         "air_injection",
+        [
+            'fluid.bed_capillarity.law="entry"',
+            "fluid.bed_capillarity.leverett_j=0.5",
+            "fluid.bed_capillarity.grain_diameter=1e-4",
+        ],
+        "fluid.bed_capillarity.law",
+    ),  # fmt: skip
+    (
+        "air_injection",
+        ["fluid.bed_capillarity.contact_angle=200"],
+        "fluid.bed_capillarity.contact_angle",
+    ),  # fmt: skip
+    (
+        "air_injection",
+        [
+            "fluid.surface_tension=0.022",
+            'fluid.bed_capillarity.law="brooks_corey"',
+            "fluid.bed_capillarity.grain_diameter=1e-4",
+            "fluid.bed_capillarity.leverett_j=0.5",
+        ],
+        "fluid.bed_capillarity.pore_size_index",
+    ),  # fmt: skip
+    (
+        "air_injection",
         ["fluid.surface_tension=0.5", "fluid.time.adaptive=false", "case.dt=0.005"],
         "time.dt",
     ),

@@ -84,3 +84,63 @@ def test_pressure_gradient_and_reaction_equal_their_forms():
     ]
     assert np.abs(drag - direct).max() < 1e-12 * np.abs(direct).max()
     assert np.abs(direct).min() > 0
+
+
+@pytest.mark.mpi
+def test_the_bed_closure_joins_the_pressure_gradient_the_grains_feel():
+    """With the capillary-pressure closure, G is the projection of grad p - grad Psi_h (the
+    grains get -V_p G: pushed towards the wetting fluid), and the reaction the fluid takes,
+    integral of (1 - phi) (grad p - grad Psi_h), is its term momentum.capillary_pressure plus
+    the pressure's: the exchange stays exact."""
+    from fluid.config import BedCapillarity
+
+    domain = build_mesh(MeshSpec(dim=2, size=(0.02, 0.03), cell_size=2.5e-3), MPI.COMM_WORLD)
+    walls = {name: BoundaryCondition("no_slip") for name in ("bottom", "left", "right", "top")}
+    closure = BedCapillarity(
+        law="brooks_corey", grain_diameter=1e-4, leverett_j=0.5, pore_size_index=2.0
+    )
+    config = FluidConfig(
+        phases=(Phase("ethanol", 790.0, 1.2e-3), Phase("air", 1.2, 1.8e-5)), boundaries=walls,
+        surface_tension=0.022, resolved_surface_tension=False, bed_capillarity=closure,
+    )  # fmt: skip
+    fluid = FluidSolver(domain, config, porosity=lambda x: 0.4 + 0.2 * np.sin(300 * x[0]))
+    fluid.set_state(a=lambda x: 0.5 * (1 + np.tanh((x[1] - 0.015) / 2e-3)))  # air below
+    comm = MPI.COMM_WORLD
+    V = fluid.v.function_space
+    dx = ufl.Measure("dx", domain=fluid.mesh, metadata={"quadrature_degree": 2})
+    w = ufl.TestFunction(V)
+    Q = fluid.phi.function_space
+    volume = _assembled(fluid, ufl.TestFunction(Q) * dx)
+    psi = fluid.bed_capillarity.potential
+    p = fluid.parts()[1] + fluid.hydrostatic.p_h
+    effective = ufl.grad(p) - ufl.grad(psi)
+    reference = _assembled(fluid, ufl.inner(effective, w) * dx) / np.repeat(volume, 2)
+    G = PressureGradient(fluid, volume).update().x.array
+    scale = comm.allreduce(float(np.abs(reference).max()), MPI.MAX)
+    assert comm.allreduce(float(np.abs(G - reference).max()), MPI.MAX) < 1e-12 * scale
+    # inside the front (air below, ethanol above) the solid is pushed up, towards the liquid
+    # the grains' share of -V_p G from the closure is +V_p grad Psi_h
+    capillary = _assembled(fluid, ufl.inner(ufl.grad(psi), w) * dx).reshape(-1, 2)
+    assert comm.allreduce(float(capillary[:, 1].max()), MPI.MAX) > 0
+    assert comm.allreduce(float(capillary[:, 1].min()), MPI.MIN) >= -1e-12 * scale
+    reaction = PressureGradient(fluid, volume).reaction(fluid.phi)
+    term = dolfinx.fem.assemble_vector(dolfinx.fem.form(fluid.terms["momentum.capillary_pressure"]))
+    term.scatter_reverse(dolfinx.la.InsertMode.add)
+    bs = fluid.W.dofmap.index_map_bs
+    owned = fluid.W.dofmap.index_map.size_local * bs
+    for k in range(2):
+        e = dolfinx.fem.Constant(fluid.mesh, np.eye(2)[k])
+        direct = comm.allreduce(
+            dolfinx.fem.assemble_scalar(dolfinx.fem.form(
+                ufl.inner((1 - fluid.phi) * effective, e) * dx)), MPI.SUM,
+        )  # fmt: skip
+        assert abs(reaction[k] - direct) < 1e-12 * max(abs(direct), 1.0)
+        # the fluid's term tested with w = e_k (the rows of component k summed) is the
+        # closure's share of the reaction, -integral of (1 - phi) d Psi_h / dx_k, with its sign
+        closure_share = comm.allreduce(
+            dolfinx.fem.assemble_scalar(dolfinx.fem.form(
+                (1 - fluid.phi) * psi.dx(k) * dx)), MPI.SUM,
+        )  # fmt: skip
+        rows = comm.allreduce(float(term.array[:owned][k::bs].sum()), MPI.SUM)
+        assert abs(rows - closure_share) < 1e-12 * max(abs(closure_share), 1.0)
+    assert abs(closure_share) > 1.0  # the y component: the front's push is there

@@ -101,11 +101,10 @@ class PressureGradient:
             self._hydrostatic_form = dolfinx.fem.form(ufl.inner(ufl.grad(self._p_h), w) * dx)
             self._hydrostatic_part = np.zeros_like(self.G.x.array)
         closure = getattr(fluid, "bed_capillarity", None)
-        self._capillary_form = None
-        if closure is not None:  # -X grad S_w joins grad p (fluid/bed_capillarity.py)
-            w = ufl.TestFunction(V)
-            self._capillary_form = dolfinx.fem.form(ufl.inner(closure.solid_gradient(), w) * dx)
-            self._potential = closure.potential.x.array
+        #: Psi_h, the closure's P1 potential whose gradient joins -grad p (B Psi_h, with B
+        #: the same matrices as the pressure's), or None
+        self._potential = None if closure is None else closure.potential.x.array
+        if self._potential is not None:
             self._capillary_part = np.zeros_like(self.G.x.array)
         self._built_from = None
         self._comm = fluid.comm
@@ -116,7 +115,7 @@ class PressureGradient:
         first finds the state of the previous step's second). Collective: the ranks decide
         together (a rank whose own entries did not change still joins the scatters)."""
         inputs = [self._U] + ([] if self._p_h is None else [self._p_h.x.array])
-        if self._capillary_form is not None:
+        if self._potential is not None:
             inputs.append(self._potential)
         same = self._built_from is not None and all(
             np.array_equal(a, b) for a, b in zip(inputs, self._built_from, strict=True)
@@ -138,10 +137,12 @@ class PressureGradient:
         )  # fmt: skip
         if self._p_h is not None:
             b.array[:] += self._hydrostatic_part
-        if self._capillary_form is not None:
-            self._capillary_part[:] = 0.0
-            dolfinx.fem.assemble_vector(self._capillary_part, self._capillary_form)
-            b.array[:] += self._capillary_part
+        if self._potential is not None:
+            _csr_product(
+                self._indptr, self._indices, self._data, self._potential, 1, 0,
+                self._capillary_part, self._dim,
+            )  # fmt: skip
+            b.array[:] -= self._capillary_part
         b.scatter_reverse(dolfinx.la.InsertMode.add)
         b.scatter_forward()
         self._integral[:] = b.array

@@ -23,7 +23,7 @@ fluid within the step and so hand their pressure force back to it through their 
     momentum.body        -(f, w)                                  [a body force is given]
     momentum.drag        (K (u - u_s), w)                         [implicit grain drag]
     momentum.surface_tension -(P sigma kappa grad a, w)              [surface_tension > 0]
-    momentum.capillary_pressure ((1 - phi - s_r) X grad S_w, w)      [bed_capillarity, implicit]
+    momentum.capillary_pressure ((1 - phi - s_r) grad Psi_h, w)      [bed_capillarity, implicit]
     momentum.outlet      <(p_out - p_h) n, w> on outlets
     momentum.backflow    -<rho (u.n)_- u, w> on outlets            [stabilisation.backflow]
     momentum.supg        sum_e tau_s (R_v, grad(w) u)_e           [stabilisation.supg]
@@ -34,8 +34,8 @@ sigma kappa grad a, kappa the interface's curvature from the previous step's a; 
 pressure's share P of the fluid, so that sigma kappa a with kappa constant is balanced exactly by
 a P1 pressure; R_v then also holds -P sigma kappa grad a.
 
-The bed's capillary-pressure closure (fluid/bed_capillarity.py) adds -X(S_w) grad S_w to the
-pore-pressure gradient the grains feel (S_w the wetting phase's fraction, a or 1 - a); with the
+The bed's capillary-pressure closure (fluid/bed_capillarity.py) adds -grad Psi_h (= -X grad S_w,
+Psi_h a P1 field of the previous step's a) to the pore-pressure gradient the grains feel; with the
 implicit grain pressure force its reaction enters here like the pressure's, with the same solid
 share (and in R_v); with ``"load"`` it reaches the fluid through the grains' nodal load.
 

@@ -40,6 +40,7 @@ fringe does not rise by itself: the closure sets the pressure of a given saturat
 
 import math
 
+import dolfinx
 import numpy as np
 import ufl
 
@@ -60,19 +61,16 @@ class BedCapillarity:
 
     def __init__(self, config, sigma: float, wetting_first: bool, space=None):
         self.config = config
-        self.sigma = float(sigma)
         self.wetting_first = wetting_first
         c = config
         #: X at s = 1, Pa: J sigma cos(theta) sqrt(180) / d
         self.stress_scale = (
-            c.leverett_j * self.sigma * math.cos(math.radians(c.contact_angle)) * KOZENY_ROOT
+            c.leverett_j * float(sigma) * math.cos(math.radians(c.contact_angle)) * KOZENY_ROOT
             / c.grain_diameter
         )  # fmt: skip
         self._table = self._integral_table()
         self.potential = None
         if space is not None:
-            import dolfinx
-
             self.potential = dolfinx.fem.Function(space, name="capillary_potential")
 
     # ------------------------------------------------------------------ the law
@@ -104,14 +102,14 @@ class BedCapillarity:
         floor = c.residual_saturation + c.saturation_floor * (1.0 - c.residual_saturation)
         knots = {0.0, 1.0, c.residual_saturation, floor}
         knots = np.array(sorted(k for k in knots if 0.0 <= k <= 1.0))
-        pieces = [a + (b - a) * np.concatenate([[0.0], np.geomspace(1e-9, 1.0, 2000)])
-                  for a, b in zip(knots[:-1], knots[1:], strict=True)]  # fmt: skip
-        edges = np.unique(np.concatenate(pieces))
+        grids = [a + (b - a) * np.concatenate([[0.0], np.geomspace(1e-9, 1.0, 2000)])
+                 for a, b in zip(knots[:-1], knots[1:], strict=True)]  # fmt: skip
+        edges = np.unique(np.concatenate(grids))
         nodes, weights = np.polynomial.legendre.leggauss(8)
         mid, half = 0.5 * (edges[1:] + edges[:-1]), 0.5 * np.diff(edges)
         points = mid[:, None] + half[:, None] * nodes[None, :]
-        pieces = (half[:, None] * weights[None, :] * self.shape(points)).sum(axis=1)
-        return edges, np.concatenate([[0.0], np.cumsum(pieces)])
+        intervals = (half[:, None] * weights[None, :] * self.shape(points)).sum(axis=1)
+        return edges, np.concatenate([[0.0], np.cumsum(intervals)])
 
     def shape_integral(self, wetting):
         """integral_0^S_w s, dimensionless (numpy; S_w clipped to [0, 1])."""

@@ -177,7 +177,9 @@ def build_terms(f: FormInputs) -> dict[str, ufl.Form]:
 
     implicit_grain_pressure = cfg.grain_pressure_force == "implicit"
     s_r = f.responding_solid if implicit_grain_pressure else None
-    held_solid = None if s_r is None else 1 - phi - s_r  # keeps its pressure force
+    # the solid share that keeps its pressure force (and the closure's), whose reaction the
+    # fluid takes in its equations
+    held_solid = (1 - phi if s_r is None else 1 - phi - s_r) if implicit_grain_pressure else None
 
     def pressure_force(pressure):
         if not implicit_grain_pressure:
@@ -199,8 +201,7 @@ def build_terms(f: FormInputs) -> dict[str, ufl.Form]:
         R_v = R_v - capillary
     capillary_pressure = None
     if f.bed_capillarity is not None and a is not None and implicit_grain_pressure:
-        solid = (1 - phi) if held_solid is None else held_solid
-        capillary_pressure = solid * f.bed_capillarity.solid_gradient()
+        capillary_pressure = held_solid * f.bed_capillarity.solid_gradient()
         R_v = R_v - capillary_pressure
     R_m = ddt(phi, phi_n, phi_nm1) + ufl.div(v) - s_m
 
@@ -212,8 +213,7 @@ def build_terms(f: FormInputs) -> dict[str, ufl.Form]:
     terms["momentum.viscous"] = ufl.inner(2 * mu * phi * ufl.sym(ufl.grad(u)), ufl.grad(w)) * dx
     terms["momentum.pressure"] = -p * ufl.div(w) * dx
     if implicit_grain_pressure:
-        solid = (1 - phi) if held_solid is None else held_solid
-        terms["momentum.grain_pressure"] = -ufl.inner(solid * ufl.grad(p), w) * dx
+        terms["momentum.grain_pressure"] = -ufl.inner(held_solid * ufl.grad(p), w) * dx
     terms["momentum.gravity"] = ufl.inner(reduced_gravity, w) * dx
     if body is not None:
         terms["momentum.body"] = -ufl.inner(body, w) * dx_src

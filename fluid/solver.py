@@ -642,12 +642,12 @@ class FluidSolver:
         self.time.value = self.t
         for update in self.boundary.updates:
             update(self.t)
-        if self.config.two_fluids:  # p_h of U_nm1's concentration (see checkpoint)
+        if self.config.two_fluids:  # p_h and Psi_h of U_nm1's concentration (see checkpoint)
             current = self.U_n.x.array.copy()
             self.U_n.x.array[:] = self.U_nm1.x.array
             self._update_hydrostatic()
+            self._update_bed_capillarity()
             self.U_n.x.array[:] = current
-        self._update_bed_capillarity()
         self._update_views()
 
     def _state_parts(self):

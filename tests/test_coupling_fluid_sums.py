@@ -40,16 +40,21 @@ def _assembled(fluid, form):
     return b.array
 
 
+def _projection_parts(fluid):
+    """The velocity space, the fluid's cell measure, a test function and the nodal volumes V_n
+    that the projections of grad p are checked with."""
+    V = fluid.v.function_space
+    dx = ufl.Measure("dx", domain=fluid.mesh, metadata={"quadrature_degree": 2})
+    volume = _assembled(fluid, ufl.TestFunction(fluid.phi.function_space) * dx)
+    return V, dx, ufl.TestFunction(V), volume
+
+
 @pytest.mark.mpi
 def test_pressure_gradient_and_reaction_equal_their_forms():
     fluid, K, u_s = _fluid_with_fields()
     assert fluid.hydrostatic is not None  # the P2 part is in
     comm = MPI.COMM_WORLD
-    V = fluid.v.function_space
-    dx = ufl.Measure("dx", domain=fluid.mesh, metadata={"quadrature_degree": 2})
-    w = ufl.TestFunction(V)
-    Q = fluid.phi.function_space
-    volume = _assembled(fluid, ufl.TestFunction(Q) * dx)
+    V, dx, w, volume = _projection_parts(fluid)
     p = fluid.parts()[1] + fluid.hydrostatic.p_h
     reference = _assembled(fluid, ufl.inner(ufl.grad(p), w) * dx) / np.repeat(volume, 2)
     gradient = PressureGradient(fluid, volume)
@@ -106,16 +111,13 @@ def test_the_bed_closure_joins_the_pressure_gradient_the_grains_feel():
     fluid = FluidSolver(domain, config, porosity=lambda x: 0.4 + 0.2 * np.sin(300 * x[0]))
     fluid.set_state(a=lambda x: 0.5 * (1 + np.tanh((x[1] - 0.015) / 2e-3)))  # air below
     comm = MPI.COMM_WORLD
-    V = fluid.v.function_space
-    dx = ufl.Measure("dx", domain=fluid.mesh, metadata={"quadrature_degree": 2})
-    w = ufl.TestFunction(V)
-    Q = fluid.phi.function_space
-    volume = _assembled(fluid, ufl.TestFunction(Q) * dx)
+    V, dx, w, volume = _projection_parts(fluid)
     psi = fluid.bed_capillarity.potential
     p = fluid.parts()[1] + fluid.hydrostatic.p_h
     effective = ufl.grad(p) - ufl.grad(psi)
     reference = _assembled(fluid, ufl.inner(effective, w) * dx) / np.repeat(volume, 2)
-    G = PressureGradient(fluid, volume).update().x.array
+    gradient = PressureGradient(fluid, volume)
+    G = gradient.update().x.array
     scale = comm.allreduce(float(np.abs(reference).max()), MPI.MAX)
     assert comm.allreduce(float(np.abs(G - reference).max()), MPI.MAX) < 1e-12 * scale
     # inside the front (air below, ethanol above) the solid is pushed up, towards the liquid
@@ -123,7 +125,7 @@ def test_the_bed_closure_joins_the_pressure_gradient_the_grains_feel():
     capillary = _assembled(fluid, ufl.inner(ufl.grad(psi), w) * dx).reshape(-1, 2)
     assert comm.allreduce(float(capillary[:, 1].max()), MPI.MAX) > 0
     assert comm.allreduce(float(capillary[:, 1].min()), MPI.MIN) >= -1e-12 * scale
-    reaction = PressureGradient(fluid, volume).reaction(fluid.phi)
+    reaction = gradient.reaction(fluid.phi)
     term = dolfinx.fem.assemble_vector(dolfinx.fem.form(fluid.terms["momentum.capillary_pressure"]))
     term.scatter_reverse(dolfinx.la.InsertMode.add)
     bs = fluid.W.dofmap.index_map_bs

@@ -14,6 +14,7 @@ from mpi4py import MPI
 from fluid import BoundaryCondition, FluidConfig, FluidSolver, Phase, Stabilisation, TimeScheme
 from fluid.bed_capillarity import KOZENY_ROOT, BedCapillarity
 from fluid.config import BedCapillarity as BedCapillarityConfig
+from fluid.forms import residual
 from meshes.domain import tag_boundaries
 
 WIDTH, HEIGHT, ROWS = 0.05, 1.0, 50  # m, m, cells along the column
@@ -203,8 +204,7 @@ def _residual(config):
     fluid = FluidSolver(domain, config, porosity=_layer)
     fluid.drag.x.array[:] = DRAG
     fluid.set_state(a=lambda x: 0.5 * (1 - np.tanh((x[1] - 0.5) / 0.1)))
-    b = dolfinx.fem.assemble_vector(fluid.snes_form if hasattr(fluid, "snes_form") else
-                                    dolfinx.fem.form(sum(fluid.terms.values())))  # fmt: skip
+    b = dolfinx.fem.assemble_vector(dolfinx.fem.form(residual(fluid.terms)))
     b.scatter_reverse(dolfinx.la.InsertMode.add)
     return set(fluid.terms), b.array.copy()
 

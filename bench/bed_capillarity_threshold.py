@@ -26,7 +26,7 @@ try:
 except ImportError:  # Debian's dolfinx has no such module
     pass
 from mpi4py import MPI
-from results_path import results_path, run_header
+from results_path import run_header, write_results
 
 from fluid.solver import FluidSolverError
 
@@ -91,9 +91,7 @@ def main():
             "ranks": MPI.COMM_WORLD.size, "load_before": load, "load_after": os.getloadavg()[0],
             "results": results,
         }  # fmt: skip
-        path = results_path("bed_capillarity_threshold.json", False, args.out)
-        path.write_text(json.dumps(record, indent=1) + "\n")
-        print(f"written {path}")
+        write_results("bed_capillarity_threshold.json", record, out=args.out)
 
 
 if __name__ == "__main__":

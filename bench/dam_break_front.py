@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from results_path import results_path
+from results_path import write_results
 
 ROOT = Path(__file__).resolve().parent.parent
 #: name -> --set values
@@ -76,9 +76,7 @@ def main():
         print(json.dumps({k: v for k, v in r.items() if k != "front"}), flush=True)
     record = {"benchmark": "dam_break_front", "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
               time.gmtime()), "results": results}  # fmt: skip
-    path = results_path("dam_break_front.json", False, args.out)
-    path.write_text(json.dumps(record, indent=1) + "\n")
-    print(f"written {path}")
+    write_results("dam_break_front.json", record, out=args.out)
 
 
 if __name__ == "__main__":

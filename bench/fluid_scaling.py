@@ -26,7 +26,7 @@ try:
     import dolfinx_solver  # noqa: F401  (MPI before dolfinx, for the PyPI wheel)
 except ImportError:  # Debian's dolfinx has no such module
     pass
-from results_path import results_path, run_header
+from results_path import run_header, write_results
 
 HERE = Path(__file__).resolve().parent
 
@@ -86,9 +86,7 @@ def main():
         "steps": args.steps, "rows": rows, "efficiency": efficiency,
         "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }  # fmt: skip
-    path = results_path("fluid_scaling.json", False, args.out)
-    path.write_text(json.dumps(record, indent=1) + "\n")
-    print(f"written {path}")
+    write_results("fluid_scaling.json", record, out=args.out)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 ``bench/results/quick/NAME`` (ignored by git) for a ``--quick`` run, so that a quick check never
 overwrites the measured results; an explicit path wins over both."""
 
+import json
 import platform
 import time
 from pathlib import Path
@@ -30,3 +31,11 @@ def run_header(benchmark: str, quick: bool) -> dict:
         "dolfinx": dolfinx.__version__,
         "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+
+
+def write_results(name: str, record: dict, quick: bool = False, out=None) -> Path:
+    """Write ``record`` as indented JSON to ``results_path(name, quick, out)`` and say where."""
+    path = results_path(name, quick, out)
+    path.write_text(json.dumps(record, indent=1) + "\n")
+    print(f"written {path}")
+    return path

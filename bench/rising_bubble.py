@@ -35,7 +35,7 @@ import dolfinx
 import numpy as np
 import ufl
 from mpi4py import MPI
-from results_path import results_path, run_header
+from results_path import run_header, write_results
 
 from fluid import BoundaryCondition, FluidConfig, FluidSolver, Phase, TimeScheme
 from fluid.interface import interface_length
@@ -138,9 +138,7 @@ def main():
             "reference": REFERENCE.get(args.case), "ranks": MPI.COMM_WORLD.size,
             "load_before": load, "load_after": os.getloadavg()[0], "results": results,
         }  # fmt: skip
-        path = results_path(f"rising_bubble_case{args.case}.json", False, args.out)
-        path.write_text(json.dumps(record, indent=1) + "\n")
-        print(f"written {path}")
+        write_results(f"rising_bubble_case{args.case}.json", record, out=args.out)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ except ImportError:  # Debian's dolfinx has no such module
     pass
 import numpy as np
 from mpi4py import MPI
-from results_path import results_path, run_header
+from results_path import run_header, write_results
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from test_fluid_surface_tension import MU, R, _drop, _pressure_jump, _solver  # noqa: E402
@@ -80,9 +80,7 @@ def main():
             "ranks": MPI.COMM_WORLD.size, "load_before": load, "load_after": os.getloadavg()[0],
             "results": results,
         }  # fmt: skip
-        path = results_path("static_drop.json", False, args.out)
-        path.write_text(json.dumps(record, indent=1) + "\n")
-        print(f"written {path}")
+        write_results("static_drop.json", record, out=args.out)
 
 
 if __name__ == "__main__":

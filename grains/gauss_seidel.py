@@ -721,6 +721,14 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation, plate, Q):
 
 
 @numba.njit(cache=True)
+def iterate(B, C, ci, cj, tol, max_iter, dim, relaxation, plate, Q):
+    """The iteration of the module docstring from the velocities in ``B`` and impulses in
+    ``C`` as they are (no warm start): one block of the distributed solver
+    (``grains.distributed``). Returns (sweeps, residual, local solves, CG iterations)."""
+    return _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation, plate, Q)
+
+
+@numba.njit(cache=True)
 def gauss_seidel_2d(B, C, ci, cj, tol, max_iter, relaxation=1.0):
     """Warm start from the impulses in ``C``, then sweep (see the module docstring);
     ``relaxation``: omega of the sweeps over the loaded contacts."""

@@ -1,0 +1,486 @@
+"""Grains distributed over MPI ranks: owned grains, ghost copies within a halo, and contacts
+across subdomains by non-linear block Gauss-Seidel.
+
+Each rank owns the grains whose centres lie in its part of space (``owner_of``) and keeps
+ghost copies of its neighbours' grains (``grains.partition``). One step:
+
+1. free velocities of the owned grains (the caller's forces are for them);
+2. ghosts: position, radius, material and free velocity from their owners;
+3. candidate contacts among owned and ghost grains; a contact belongs to the rank that owns
+   its grain of lower id (a wall contact: its grain's rank), so each is solved once; its
+   warm-start impulse is kept under the two grains' ids;
+4. the contacts, by blocks: each rank runs Gauss-Seidel on its own contacts
+   (``grains.gauss_seidel``, the serial iteration with its normal correction), which moves
+   its ghost copies too; then the ghosts' velocity changes are summed onto their owners and
+   the owners' velocities copied back to the ghosts (Preclik and Rüde, Comput. Part. Mech. 2
+   (2015) 173; Shojaaee et al., J. Comput. Phys. 2012). Every contact's impulse enters each
+   of its grains exactly once, so momentum is exchanged exactly. The iteration stops when
+   every rank's last full sweep and the exchange both changed no velocity by ``tolerance``;
+5. motion of the owned grains, then migration to the rank that owns their new centre, with
+   the warm-start impulses of the contacts they carry.
+
+One rank with no ghosts is the serial solver's iteration (one block). Plate friction is not
+distributed yet. ``comm`` is the caller's mpi4py communicator: this package imports no MPI.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from grains.config import GrainsConfig
+from grains.gauss_seidel import BODY_COLUMNS, CONTACT_COLUMNS, iterate, warm_start
+from grains.kernels import finish_step, free_velocity, pack_and_geometry, transfer_impulses
+from grains.neighbours import PAIR, cell_sort, facet_cells, find_candidates, make_grid
+from grains.partition import ExchangePlan, cube_keys, exchange, ghost_rows, linear_keys
+from grains.state import GrainState
+from grains.walls import Walls
+
+_STATE_COLUMNS = {2: 11, 3: 14}  # id, x, v, omega (+ angle in 2D), r, m, inertia, material, fixed
+
+
+@dataclass(frozen=True)
+class DistributedStepStats:
+    """What one step did, over all ranks: ``iterations`` the most sweeps a rank ran,
+    ``exchanges`` the block iterations (velocity exchanges between ranks), ``residual`` [m/s]
+    the largest change of the last block (a sweep's or the exchange's), ``cap_hit`` True where
+    the sweeps reached ``max_iterations``; ``contacts`` candidate contacts, ``ghosts`` ghost
+    copies, ``migrated`` grains that changed rank (all summed over ranks); ``time_step`` [s]."""
+
+    iterations: int
+    exchanges: int
+    residual: float
+    tolerance: float
+    cap_hit: bool
+    contacts: int
+    ghosts: int
+    migrated: int
+    time_step: float
+
+
+class DistributedGrainSolver:
+    """NSCD grains over the ranks of ``comm``: ``state`` holds this rank's grains and ``ids``
+    their global ids (int, unique over the ranks); ``owner_of(x)`` gives the owning rank of
+    points x (n, dim); ``halo`` [m] the ghost layer's width (at least the contact reach
+    2 r_max + alert; None: that reach); ``check`` counts grains and ids every step.
+
+    ``step(dt, force, torque, drag_coefficient, fluid_velocity)`` advances the owned grains and
+    migrates them; ``state`` and ``ids`` are replaced by the new owned set.
+    """
+
+    def __init__(
+        self,
+        comm,
+        state: GrainState,
+        ids,
+        config: GrainsConfig,
+        walls: Walls | None = None,
+        gravity=None,
+        *,
+        owner_of,
+        halo: float | None = None,
+        block_sweeps: int | None = 3,
+        check: bool = False,
+    ):
+        self.comm = comm
+        self.dim = dim = state.dim
+        self.config = config
+        self.walls = Walls.empty(dim) if walls is None else walls
+        self.gravity = np.zeros(dim) if gravity is None else np.asarray(gravity, np.float64)
+        ids = np.ascontiguousarray(ids, np.int64)
+        problems = []
+        if ids.shape != (state.n,):
+            problems.append(f"ids: must have shape ({state.n},) (got {ids.shape})")
+        if config.plates.active:
+            problems.append("grains.plates.friction: must be 0 with distributed grains")
+        r_max = max(comm.allgather(float(state.r.max()) if state.n else 0.0))
+        r_min = min(comm.allgather(float(state.r.min()) if state.n else np.inf))
+        alert = config.contact.alert_distance
+        self.alert = float(0.5 * r_min if alert is None else alert)
+        reach = 2.0 * r_max + self.alert
+        self.halo = reach if halo is None else float(halo)
+        if not self.halo >= reach:
+            problems.append(
+                f"halo: must be >= the contact reach 2 r_max + alert = {reach:.6g} m "
+                f"(got {self.halo!r})"
+            )
+        # every rank raises the same error, naming the field, before any work
+        problems = sorted(set(sum(comm.allgather(problems), [])))
+        if problems:
+            raise ValueError("; ".join(problems))
+        self.owner_of = owner_of
+        self.block_sweeps = block_sweeps
+        self.check = check
+        self.state, self.ids = state, ids
+        self.friction = config.friction_matrix()
+        self.tolerance = config.gauss_seidel.tolerance
+        self.position_tolerance = config.gauss_seidel.position_tolerance
+        self.max_iterations = config.gauss_seidel.max_iterations
+        self.relaxation = config.gauss_seidel.relaxation
+        self.total = comm.allreduce(state.n)
+        self._impulse_width = 2 if dim == 2 else 4
+        # warm-start impulses of the owned contacts, keyed by ids (b = -1 - w for wall w)
+        self._key_a = np.zeros(0, np.int64)
+        self._key_b = np.zeros(0, np.int64)
+        self._key_p = np.zeros((0, self._impulse_width))
+        self._last_pn_keyed = np.zeros(0)
+        self._wall_rows = np.zeros(0, np.int64)
+        self.cap_hits = 0
+        self.steps = 0
+        self._migrate(self.owner_of(state.x))
+
+    # ------------------------------------------------------------------ public
+    def step_tolerance(self, dt: float) -> float:
+        """The stopping tolerance [m/s] of a step of ``dt`` s (``GrainSolver.step_tolerance``)."""
+        if self.position_tolerance is None:
+            return self.tolerance
+        return self.position_tolerance / dt
+
+    def total_momentum(self) -> np.ndarray:
+        """Sum over all ranks of m v of the free grains [kg m/s] (2D: per metre of depth)."""
+        st = self.state
+        free = ~st.fixed
+        return self.comm.allreduce(np.sum(st.m[free, None] * st.v[free], axis=0))
+
+    def wall_impulses(self) -> np.ndarray:
+        """(n_walls, dim) impulse [N s] the grains gave each wall in the last step, summed
+        over the ranks."""
+        out = np.zeros((self.walls.count, self.dim))
+        on_wall = self._wall_rows
+        if on_wall.size:
+            p = self._last_pn[on_wall, None] * self._last_normal[on_wall]
+            if self.dim == 2:
+                nrm = self._last_normal[on_wall]
+                p = p + self._last_pt[on_wall, None] * np.c_[-nrm[:, 1], nrm[:, 0]]
+            else:
+                p = p + self._last_pt[on_wall]
+            np.add.at(out, self._last_wall[on_wall], p)
+        return self.comm.allreduce(out)
+
+    def contact_impulses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """This rank's contacts of the last step: ids (a, b) (b = -1 - w for wall w) and their
+        normal impulses [N s]."""
+        return self._key_a.copy(), self._key_b.copy(), self._last_pn_keyed.copy()
+
+    # ------------------------------------------------------------------ step
+    def step(
+        self, dt: float, force=None, torque=None, drag_coefficient=None, fluid_velocity=None
+    ) -> DistributedStepStats:
+        """Advance by ``dt`` [s] (the arguments of ``GrainSolver.step``, for the owned
+        grains), then migrate."""
+        if not dt > 0:
+            raise ValueError(f"dt: must be > 0 (got {dt!r})")
+        t0 = time.perf_counter()
+        st, dim, comm = self.state, self.dim, self.comm
+        n = st.n
+        ncol_w = 1 if dim == 2 else 3
+        empty2 = np.zeros((0, dim))
+        force = empty2 if force is None else np.ascontiguousarray(force, np.float64)
+        torque = (
+            empty2[:, :ncol_w]
+            if torque is None
+            else np.ascontiguousarray(torque, np.float64).reshape(n, ncol_w)
+        )
+        drag = np.zeros(0) if drag_coefficient is None else np.ascontiguousarray(drag_coefficient)
+        u_f = empty2 if fluid_velocity is None else np.ascontiguousarray(fluid_velocity)
+        if drag.size and u_f.size == 0:
+            u_f = np.zeros((n, dim))
+        omega = st.omega.reshape(n, ncol_w)
+        v_free, w_free = np.empty((n, dim)), np.empty((n, ncol_w))
+        wm, wi = np.empty(n), np.empty(n)
+        free_velocity(
+            st.v, omega, st.m, st.inertia, st.r, st.fixed, dt, self.gravity, force, torque, drag,
+            u_f, v_free, w_free, wm, wi,
+        )  # fmt: skip
+        # ghosts
+        send_rows = self._halo(st.x)
+        own = np.column_stack(
+            [self.ids, st.x, st.r, st.material, st.fixed, v_free, w_free, wm, wi]
+        ).astype(np.float64)
+        width = own.shape[1]
+        self._plan = ExchangePlan(comm, [rows.size for rows in send_rows])
+        self._shared = np.concatenate(send_rows)  # owned rows, by destination
+        ghosts = self._plan.forward(own[self._shared], width)
+        loc = np.concatenate([own, ghosts])
+        n_loc = loc.shape[0]
+        gid = loc[:, 0].astype(np.int64)
+        x = np.ascontiguousarray(loc[:, 1 : 1 + dim])
+        c = 1 + dim
+        r = np.ascontiguousarray(loc[:, c])
+        material = loc[:, c + 1].astype(np.int32)
+        fixed = loc[:, c + 2].astype(bool)
+        c += 3
+        v = np.ascontiguousarray(loc[:, c : c + dim])
+        w = np.ascontiguousarray(loc[:, c + dim : c + dim + ncol_w])
+        wm_loc = np.ascontiguousarray(loc[:, c + dim + ncol_w])
+        wi_loc = np.ascontiguousarray(loc[:, c + dim + ncol_w + 1])
+        # contacts
+        order, ci, cj, kind, C, gap = self._contacts(x, r, fixed, material, gid, n)
+        walls = self.walls
+        nb = n_loc + walls.count
+        B = np.empty((nb, BODY_COLUMNS[dim]))
+        xs = np.empty((n_loc, dim))
+        rs = np.ascontiguousarray(r[order])
+        pack_and_geometry(
+            order, x, v, w, r, wm_loc, wi_loc, walls.velocity, xs, B, rs, ci, cj, kind,
+            walls.facets, walls.planes, dt, C, gap,
+        )  # fmt: skip
+        tolerance = self.step_tolerance(dt)
+        position = np.empty(n_loc, np.int64)
+        position[order] = np.arange(n_loc)
+        ghost_pos = position[n:]
+        owned_pos = position[:n]
+        sweeps, exchanges, residual = self._solve(B, C, ci, cj, tolerance, owned_pos, ghost_pos)
+        # motion of the owned grains (ghost rows move too, and are dropped)
+        angle = np.zeros(n_loc) if dim == 2 else np.zeros(0)
+        if dim == 2:
+            angle[:n] = st.angle
+        col_pn = 6 if dim == 2 else 7
+        finish_step(
+            order, r, B, v, w, x, angle, fixed, dt, walls.facets, walls.planes, walls.velocity,
+            C, col_pn,
+        )  # fmt: skip
+        st.x[:] = x[:n]
+        st.v[:] = v[:n]
+        st.omega[:] = w[:n].reshape(st.omega.shape)
+        if dim == 2:
+            st.angle[:] = angle[:n]
+        self._keep_impulses(order, ci, cj, kind, C, gid, n_loc)
+        migrated = self._migrate(self.owner_of(st.x))
+        cap_hit = residual >= tolerance
+        self.steps += 1
+        self.cap_hits += int(cap_hit)
+        totals = comm.allreduce(np.array([ci.size, ghosts.shape[0], migrated], np.int64))
+        return DistributedStepStats(
+            iterations=int(sweeps),
+            exchanges=int(exchanges),
+            residual=float(residual),
+            tolerance=float(tolerance),
+            cap_hit=bool(cap_hit),
+            contacts=int(totals[0]),
+            ghosts=int(totals[1]),
+            migrated=int(totals[2]),
+            time_step=time.perf_counter() - t0,
+        )
+
+    # ------------------------------------------------------------------ pieces
+    def _halo(self, x: np.ndarray) -> list[np.ndarray]:
+        """Rows of the owned grains that each rank keeps as ghosts."""
+        comm, dim = self.comm, self.dim
+        lo = np.min(comm.allgather(x.min(axis=0) if x.shape[0] else np.full(dim, np.inf)), 0)
+        cubes = cube_keys(x, lo - self.halo, self.halo)
+        occupied = comm.allgather(np.unique(linear_keys(cubes)))
+        return ghost_rows(cubes, occupied, comm.rank, dim)
+
+    def _contacts(self, x, r, fixed, material, gid, n_own):
+        """Candidate contacts among the local grains that this rank owns, in cell order, with
+        friction and warm-start impulses."""
+        dim, walls = self.dim, self.walls
+        n_loc = x.shape[0]
+        if n_loc == 0:
+            none = np.zeros(0, np.int64)
+            table = np.zeros((0, CONTACT_COLUMNS[dim]))
+            return none, none, none, np.zeros(0, np.int8), table, np.zeros(0)
+        cell = 2.0 * float(r.max()) + self.alert
+        lo, inv_h, dims = make_grid(x, cell, max_cells=4 * n_loc + 64)
+        order, start = cell_sort(x, lo, inv_h, dims)
+        xs = np.ascontiguousarray(x[order])
+        rs = np.ascontiguousarray(r[order])
+        reach = float(r.max()) + self.alert
+        wstart, witems = facet_cells(walls.facets, reach, lo, inv_h, dims)
+        ci, cj, kind = find_candidates(
+            xs, rs, np.ascontiguousarray(fixed[order]), start, lo, inv_h, dims, self.alert,
+            walls.facets, walls.planes, wstart, witems,
+        )  # fmt: skip
+        pair = kind == PAIR
+        li = order[ci]
+        lj = np.where(pair, order[np.minimum(cj, n_loc - 1)], -1)
+        lower = np.where(pair & (gid[np.maximum(lj, 0)] < gid[li]), lj, li)
+        mine = lower < n_own
+        ci, cj, kind, li, lj = ci[mine], cj[mine], kind[mine], li[mine], lj[mine]
+        pair = pair[mine]
+        nc = ci.size
+        C = np.zeros((nc, CONTACT_COLUMNS[dim]))
+        mat_j = np.where(
+            pair,
+            material[np.maximum(lj, 0)],
+            walls.material[np.maximum(cj - n_loc, 0)] if walls.count else 0,
+        )
+        C[:, 5 if dim == 2 else 6] = self.friction[material[li], mat_j]
+        # warm start: old keys (ids) to local numbering, then the serial transfer
+        a, b, swap = _local_keys(li, lj, cj - n_loc, pair, gid, n_loc)
+        sorter = np.argsort(gid)
+        old_a = _local_index(self._key_a, gid, sorter)
+        old_b = np.where(
+            self._key_b >= 0, _local_index(self._key_b, gid, sorter), n_loc - 1 - self._key_b
+        )
+        known = (old_a >= 0) & (old_b >= 0)
+        new_p = np.zeros((nc, self._impulse_width))
+        transfer_impulses(
+            n_loc, old_a[known], old_b[known], self._key_p[known], a, b, new_p
+        )  # fmt: skip
+        if dim == 3:
+            new_p[swap, 1:] *= -1.0
+        C[:, _impulse_columns(dim)] = new_p
+        return order, ci, cj, kind, C, np.zeros(nc)
+
+    def _keep_impulses(self, order, ci, cj, kind, C, gid, n_loc):
+        """The step's impulses of the owned contacts, keyed by ids for the next step."""
+        dim = self.dim
+        pair = kind == PAIR
+        li = order[ci]
+        lj = np.where(pair, order[np.minimum(cj, n_loc - 1)], -1)
+        a, b, swap = _local_keys(li, lj, cj - n_loc, pair, gid, n_loc)
+        p = C[:, _impulse_columns(dim)].copy()
+        if dim == 3:
+            p[swap, 1:] *= -1.0
+        self._key_a = gid[a]
+        self._key_b = np.where(pair, gid[np.minimum(b, n_loc - 1)], n_loc - 1 - b)
+        self._key_p = p
+        col_pn = 6 if dim == 2 else 7
+        self._last_pn_keyed = C[:, col_pn].copy()
+        self._wall_rows = np.flatnonzero(~pair)
+        self._last_wall = cj - n_loc
+        self._last_normal = C[:, :dim].copy()
+        self._last_pn = C[:, col_pn].copy()
+        self._last_pt = C[:, 7].copy() if dim == 2 else C[:, 8:11].copy()
+
+    def _solve(self, B, C, ci, cj, tol, owned_pos, ghost_pos):
+        """Block Gauss-Seidel: local iterations, then the ghosts' changes summed onto their
+        owners and copied back; returns (most sweeps on a rank, exchanges, residual)."""
+        comm = self.comm
+        nv = self.dim + (1 if self.dim == 2 else 3)  # velocity and rim-velocity columns
+        plate, Q = np.zeros(0), np.zeros((0, 2))
+        has_ghosts = comm.allreduce(ghost_pos.size) > 0
+        before = B[ghost_pos, :nv].copy()
+        warm_start(B, C, ci, cj)
+        if not has_ghosts:
+            s, res, _, _ = iterate(B, C, ci, cj, tol, self.max_iterations, self.dim,
+                                   self.relaxation, plate, Q)  # fmt: skip
+            return s, 1, res
+        self._exchange(B, owned_pos, ghost_pos, before, nv)
+        sweeps = exchanges = 0
+        while True:
+            before[:] = B[ghost_pos, :nv]
+            budget = max(1, self.max_iterations - sweeps)
+            if self.block_sweeps is not None:
+                budget = min(budget, self.block_sweeps)
+            s, res, _, _ = iterate(B, C, ci, cj, tol, budget, self.dim, self.relaxation, plate, Q)
+            change = self._exchange(B, owned_pos, ghost_pos, before, nv)
+            status = np.empty((comm.size, 3))
+            comm.Allgather(np.array([s, res, change], np.float64), status)
+            sweeps += int(status[:, 0].max())
+            exchanges += 1
+            residual = float(status[:, 1:].max())
+            if residual < tol or sweeps >= self.max_iterations:
+                return sweeps, exchanges, residual
+
+    def _exchange(self, B, owned_pos, ghost_pos, before, nv) -> float:
+        """Ghost rows' velocity changes summed onto the owners, the owners' rows copied back;
+        returns the largest velocity change [m/s] the exchange made to a row (an owned grain's
+        by the other ranks' contacts, a ghost's by its owner's)."""
+        deltas = B[ghost_pos, :nv] - before
+        received = self._plan.reverse(deltas, nv)
+        increment = np.zeros((owned_pos.size, nv))
+        np.add.at(increment, self._shared, received)
+        B[owned_pos, :nv] += increment
+        synced = self._plan.forward(B[owned_pos[self._shared], :nv], nv)
+        change = max(
+            float(np.abs(increment).max()) if increment.size else 0.0,
+            float(np.abs(synced - B[ghost_pos, :nv]).max()) if ghost_pos.size else 0.0,
+        )
+        B[ghost_pos, :nv] = synced
+        return change
+
+    def _migrate(self, owner: np.ndarray) -> int:
+        """Send the owned grains whose centre another rank owns, with the warm-start impulses
+        of the contacts they carry (the lower id's); returns how many left."""
+        comm, st, dim = self.comm, self.state, self.dim
+        owner = np.asarray(owner, np.int64)
+        bad = owner.shape != (st.n,) or (st.n and (owner.min() < 0 or owner.max() >= comm.size))
+        if comm.allreduce(int(bad)):  # on every rank
+            raise ValueError(f"owner_of: must give one rank in [0, {comm.size}) per grain")
+        rank = comm.rank
+        omega = st.omega.reshape(st.n, 1 if dim == 2 else 3)
+        angle = [st.angle] if dim == 2 else []
+        rows = np.column_stack(
+            [self.ids, st.x, st.v, omega, *angle, st.r, st.m, st.inertia, st.material, st.fixed]
+        ).astype(np.float64)
+        leave = owner != rank
+        if comm.size == 1:
+            if self.check:
+                self._check_ids()
+            return 0
+        blocks = [rows[owner == q] if q != rank else rows[:0] for q in range(comm.size)]
+        arrived = exchange(comm, blocks, rows.shape[1])
+        keyed_owner = np.zeros(0, np.int64)
+        if self._key_a.size:  # the lower id of an owned contact is an owned grain
+            sorter = np.argsort(self.ids)
+            keyed_owner = owner[sorter[np.searchsorted(self.ids, self._key_a, sorter=sorter)]]
+        keyed = np.column_stack([self._key_a, self._key_b, self._key_p]).astype(np.float64)
+        kblocks = [keyed[keyed_owner == q] if q != rank else keyed[:0] for q in range(comm.size)]
+        karrived = exchange(comm, kblocks, keyed.shape[1])
+        stay = ~leave
+        kstay = keyed_owner == rank
+        rows = np.concatenate([rows[stay], arrived])
+        keyed = np.concatenate([keyed[kstay], karrived])
+        self._set_rows(rows)
+        self._key_a = keyed[:, 0].astype(np.int64)
+        self._key_b = keyed[:, 1].astype(np.int64)
+        self._key_p = np.ascontiguousarray(keyed[:, 2:])
+        if self.check:
+            self._check_ids()
+        return int(leave.sum())
+
+    def _set_rows(self, rows: np.ndarray) -> None:
+        dim = self.dim
+        nw = 1 if dim == 2 else 3
+        c = 1
+        x = rows[:, c : c + dim]
+        c += dim
+        v = rows[:, c : c + dim]
+        c += dim
+        omega = rows[:, c : c + nw]
+        c += nw
+        angle = None
+        if dim == 2:
+            angle = rows[:, c]
+            c += 1
+        r, m, inertia = rows[:, c], rows[:, c + 1], rows[:, c + 2]
+        self.ids = rows[:, 0].astype(np.int64)
+        self.state = GrainState(
+            x=x, v=v, omega=omega[:, 0] if dim == 2 else omega, r=r, m=m, inertia=inertia,
+            material=rows[:, c + 3].astype(np.int32), fixed=rows[:, c + 4].astype(bool),
+            angle=angle,
+        )  # fmt: skip
+
+    def _check_ids(self) -> None:
+        every = np.concatenate(self.comm.allgather(self.ids))
+        if every.size != self.total or np.unique(every).size != every.size:
+            raise RuntimeError(
+                f"grains lost or duplicated: {every.size} ids ({np.unique(every).size} "
+                f"distinct) against {self.total}"
+            )
+
+
+def _impulse_columns(dim: int) -> slice:
+    return slice(6, 8) if dim == 2 else slice(7, 11)
+
+
+def _local_keys(li, lj, wall, pair, gid, n_loc):
+    """Contact keys in local numbering: (a, b) with a the lower id's grain, b the other grain
+    or n_loc + w for wall w, and whether (a -> b) reverses the stored orientation (i -> j)."""
+    swap = pair & (gid[np.maximum(lj, 0)] < gid[li])
+    a = np.where(swap, lj, li)
+    b = np.where(pair, np.where(swap, li, lj), n_loc + wall)
+    return a, b, swap
+
+
+def _local_index(keys, gid, sorter):
+    """Local row of each id in ``keys`` (-1 where this rank does not hold it)."""
+    if keys.size == 0 or gid.size == 0:
+        return np.full(keys.size, -1, np.int64)
+    at = np.searchsorted(gid, keys, sorter=sorter)
+    at = np.minimum(at, gid.size - 1)
+    row = sorter[at]
+    return np.where(gid[row] == keys, row, -1)

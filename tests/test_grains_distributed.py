@@ -1,0 +1,117 @@
+"""Grains distributed over ranks (grains.distributed): on the ranks of the run (1, or 2 in the
+suite's MPI half) and, in a subprocess, on 3. Scenes: grains.distributed_scenes."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from grains import GaussSeidelConfig, GrainsConfig, GrainState, PlatesConfig
+from grains import distributed_scenes as scenes
+from grains.distributed import DistributedGrainSolver
+from grains.partition import SlabPartition
+
+
+def check_column(res):
+    assert res["contacts"] == 40  # 39 pairs and the floor, each solved by one rank
+    assert abs(res["floor_force_over_weight"] - 1.0) < 0.01
+    assert res["largest_contact_error"] < 0.01
+
+
+def check_collisions(res, serial):
+    p0, p = np.array(res["momentum_before"]), np.array(res["momentum_after"])
+    assert np.abs(p - p0).max() <= 1e-13 * np.abs(p0).max()
+    assert res["energy_after"] < 0.5 * res["energy_before"]  # inelastic collisions happened
+    assert res["energy_after"] == pytest.approx(serial["energy_after"], rel=1e-8)
+    assert (res["migrated"] > 0) == (res["ranks"] > 1)
+
+
+def check_crossing(res):
+    assert res["changes_of_rank"] == res["ranks"] - 1
+    # the floor contact's impulse came along: the step after the move needs one sweep (two
+    # from a zero impulse), and the disk keeps its mass, speed and support exactly
+    assert res["sweeps_after_change"] == [1] * (res["ranks"] - 1)
+    assert res["mass_ratio"] == [1.0] * (res["ranks"] - 1)
+    assert res["speed"] == [1.0] * (res["ranks"] - 1)
+    assert np.allclose(res["floor_impulse_over_weight"], 1.0, rtol=1e-12, atol=0)
+
+
+def check_deposit(res):
+    assert res["packing_fraction"] == pytest.approx(res["serial_packing_fraction"], rel=0.005)
+    assert res["coordination"] == pytest.approx(res["serial_coordination"], rel=0.02)
+    assert res["packing_fraction"] > 0.7  # a bed, not grains in flight
+
+
+@pytest.mark.mpi
+def test_a_column_across_rank_boundaries_carries_its_weight(comm):
+    check_column(scenes.column(comm))
+
+
+@pytest.mark.mpi
+def test_collisions_across_ranks_conserve_momentum(comm):
+    check_collisions(scenes.collisions(comm), scenes.collisions(MPI.COMM_SELF))
+
+
+@pytest.mark.mpi
+def test_a_grain_changing_rank_keeps_mass_velocity_and_warm_start(comm):
+    check_crossing(scenes.crossing(comm))
+
+
+@pytest.mark.mpi
+def test_a_deposit_over_ranks_packs_like_the_serial_solver(comm):
+    check_deposit(scenes.deposit(comm))
+
+
+def test_three_ranks(tmp_path):
+    """All four scenes on 3 ranks (oversubscribed on 2 cores: slow, but the answers hold)."""
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    if not mpiexec.exists():
+        pytest.skip("no mpiexec")
+    out = tmp_path / "three.json"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PMI", "MPI", "HYDRA"))}
+    command = [str(mpiexec), "-n", "3", sys.executable, "-m", "grains.distributed_scenes"]
+    subprocess.run([*command, str(out)], check=True, env=env, timeout=900)
+    res = json.loads(out.read_text())
+    assert all(r["ranks"] == 3 for r in res.values())
+    check_column(res["column"])
+    check_collisions(res["collisions"], scenes.collisions(MPI.COMM_SELF))
+    check_crossing(res["crossing"])
+    check_deposit(res["deposit"])
+
+
+def _two_grains(comm):
+    x = np.array([[1e-3, 1e-3], [3e-3, 1e-3]])
+    mine = SlabPartition(0.0, 4e-3, comm.size)(x) == comm.rank
+    return GrainState.from_radii(x[mine], 1e-3, 2500.0), np.flatnonzero(mine)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize(
+    "options, field",
+    [
+        ({"halo": 1e-3}, "halo"),
+        ({"config": GrainsConfig(plates=PlatesConfig(friction=0.3, gap=1e-3))}, "plates.friction"),
+        ({"owner_of": lambda x: np.full(x.shape[0], 7)}, "owner_of"),
+    ],
+)
+def test_bad_distributed_input_is_refused_on_every_rank(comm, options, field):
+    state, ids = _two_grains(comm)
+    args = {"config": GrainsConfig(), "owner_of": SlabPartition(0.0, 4e-3, comm.size)} | options
+    with pytest.raises(ValueError, match=field):
+        DistributedGrainSolver(comm, state, ids, args.pop("config"), **args)
+
+
+@pytest.mark.mpi
+def test_the_debug_check_finds_duplicated_ids(comm):
+    state, ids = _two_grains(comm)
+    config = GrainsConfig(gauss_seidel=GaussSeidelConfig())
+    with pytest.raises(RuntimeError, match="duplicated"):
+        DistributedGrainSolver(
+            comm, state, np.zeros_like(ids), config, owner_of=SlabPartition(0, 4e-3, comm.size),
+            check=True,
+        )  # fmt: skip

@@ -9,13 +9,19 @@ ghost copies of its neighbours' grains (``grains.partition``). One step:
 3. candidate contacts among owned and ghost grains; a contact belongs to the rank that owns
    its grain of lower id (a wall contact: its grain's rank), so each is solved once; its
    warm-start impulse is kept under the two grains' ids;
-4. the contacts, by blocks: each rank runs Gauss-Seidel on its own contacts
-   (``grains.gauss_seidel``, the serial iteration with its normal correction), which moves
-   its ghost copies too; then the ghosts' velocity changes are summed onto their owners and
-   the owners' velocities copied back to the ghosts (Preclik and Rüde, Comput. Part. Mech. 2
-   (2015) 173; Shojaaee et al., J. Comput. Phys. 2012). Every contact's impulse enters each
-   of its grains exactly once, so momentum is exchanged exactly. The iteration stops when
-   every rank's last full sweep and the exchange both changed no velocity by ``tolerance``;
+4. the contacts, by blocks: each rank runs ``block_sweeps`` sweeps of Gauss-Seidel on its own
+   contacts (``grains.gauss_seidel``, the serial iteration with its local normal correction),
+   which moves its ghost copies too; then the ghosts' velocity changes are summed onto their
+   owners and the owners' velocities copied back to the ghosts (the non-linear block
+   Gauss-Seidel of Preclik and Rüde, Comput. Part. Mech. 2 (2015) 173; Shojaaee et al.,
+   J. Comput. Phys. 2012). After the first block the loaded contacts' normal impulses are
+   corrected together over all ranks by conjugate gradients (``grains.distributed_cg``;
+   ``correction_every`` repeats it, ``correction_iterations`` caps it, 0 turns it off), which
+   carries a load across rank boundaries that blocks pass on one exchange at a time. Every
+   contact's impulse enters each of its grains exactly once, so momentum is exchanged
+   exactly. The iteration stops when every rank's last full sweep and the exchange both
+   changed no velocity by ``tolerance``, or at ``max_iterations`` sweeps (the most a rank ran
+   in each block, summed);
 5. motion of the owned grains, then migration to the rank that owns their new centre, with
    the warm-start impulses of the contacts they carry.
 
@@ -29,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grains.config import GrainsConfig
+from grains.distributed_cg import normal_correction
 from grains.gauss_seidel import BODY_COLUMNS, CONTACT_COLUMNS, iterate, warm_start
 from grains.kernels import finish_step, free_velocity, pack_and_geometry, transfer_impulses
 from grains.neighbours import PAIR, cell_sort, facet_cells, find_candidates, make_grid
@@ -62,7 +69,10 @@ class DistributedGrainSolver:
     """NSCD grains over the ranks of ``comm``: ``state`` holds this rank's grains and ``ids``
     their global ids (int, unique over the ranks); ``owner_of(x)`` gives the owning rank of
     points x (n, dim); ``halo`` [m] the ghost layer's width (at least the contact reach
-    2 r_max + alert; None: that reach); ``check`` counts grains and ids every step.
+    2 r_max + alert; None: that reach); ``block_sweeps`` the sweeps between two exchanges
+    (None: to local convergence); ``correction_every``, ``correction_iterations``: the global
+    normal correction (module docstring); ``check`` counts grains and ids every step.
+    Measured choices: docs/parallel.md.
 
     ``step(dt, force, torque, drag_coefficient, fluid_velocity)`` advances the owned grains and
     migrates them; ``state`` and ``ids`` are replaced by the new owned set.
@@ -80,6 +90,8 @@ class DistributedGrainSolver:
         owner_of,
         halo: float | None = None,
         block_sweeps: int | None = 3,
+        correction_every: int = 0,
+        correction_iterations: int | None = None,
         check: bool = False,
     ):
         self.comm = comm
@@ -110,6 +122,8 @@ class DistributedGrainSolver:
             raise ValueError("; ".join(problems))
         self.owner_of = owner_of
         self.block_sweeps = block_sweeps
+        self.correction_every = correction_every
+        self.correction_iterations = correction_iterations
         self.check = check
         self.state, self.ids = state, ids
         self.friction = config.friction_matrix()
@@ -183,6 +197,8 @@ class DistributedGrainSolver:
         )
         drag = np.zeros(0) if drag_coefficient is None else np.ascontiguousarray(drag_coefficient)
         u_f = empty2 if fluid_velocity is None else np.ascontiguousarray(fluid_velocity)
+        if drag.size and not np.all(drag >= 0):
+            raise ValueError("drag_coefficient: must be >= 0")
         if drag.size and u_f.size == 0:
             u_f = np.zeros((n, dim))
         omega = st.omega.reshape(n, ncol_w)
@@ -360,7 +376,16 @@ class DistributedGrainSolver:
             return s, 1, res
         self._exchange(B, owned_pos, ghost_pos, before, nv)
         sweeps = exchanges = 0
+        correct = self.correction_iterations != 0
         while True:
+            every = self.correction_every
+            if correct and (exchanges == 1 or (every and exchanges and exchanges % every == 1)):
+                cg = normal_correction(
+                    B, C, ci, cj, tol, self.dim,
+                    lambda rows: self._accumulate(rows, owned_pos, ghost_pos),
+                    self._total, self._largest, self.correction_iterations,
+                )  # fmt: skip
+                correct = cg >= 0  # a correction that ran off is not tried again this step
             before[:] = B[ghost_pos, :nv]
             budget = max(1, self.max_iterations - sweeps)
             if self.block_sweeps is not None:
@@ -375,14 +400,31 @@ class DistributedGrainSolver:
             if residual < tol or sweeps >= self.max_iterations:
                 return sweeps, exchanges, residual
 
+    def _accumulate(self, rows, owned_pos, ghost_pos) -> None:
+        """Make per-body increments in body-row layout (nb, k) consistent over the ranks, in
+        place: the ghost rows summed onto their owners, the owners' rows copied back."""
+        width = rows.shape[1]
+        received = self._plan.reverse(rows[ghost_pos], width)
+        rows[owned_pos] += _scatter_add(self._shared, received, owned_pos.size)
+        rows[ghost_pos] = self._plan.forward(rows[owned_pos[self._shared]], width)
+
+    def _total(self, value: float) -> float:
+        every = np.empty(self.comm.size)
+        self.comm.Allgather(np.array([value], np.float64), every)
+        return float(every.sum())
+
+    def _largest(self, value: float) -> float:
+        every = np.empty(self.comm.size)
+        self.comm.Allgather(np.array([value], np.float64), every)
+        return float(every.max())
+
     def _exchange(self, B, owned_pos, ghost_pos, before, nv) -> float:
         """Ghost rows' velocity changes summed onto the owners, the owners' rows copied back;
         returns the largest velocity change [m/s] the exchange made to a row (an owned grain's
         by the other ranks' contacts, a ghost's by its owner's)."""
         deltas = B[ghost_pos, :nv] - before
         received = self._plan.reverse(deltas, nv)
-        increment = np.zeros((owned_pos.size, nv))
-        np.add.at(increment, self._shared, received)
+        increment = _scatter_add(self._shared, received, owned_pos.size)
         B[owned_pos, :nv] += increment
         synced = self._plan.forward(B[owned_pos[self._shared], :nv], nv)
         change = max(
@@ -461,6 +503,14 @@ class DistributedGrainSolver:
                 f"grains lost or duplicated: {every.size} ids ({np.unique(every).size} "
                 f"distinct) against {self.total}"
             )
+
+
+def _scatter_add(rows, values, count):
+    """(count, k) sums of ``values`` (m, k) by ``rows`` (m,) (np.add.at, by bincount)."""
+    out = np.empty((count, values.shape[1]))
+    for c in range(values.shape[1]):
+        out[:, c] = np.bincount(rows, values[:, c], count)
+    return out
 
 
 def _impulse_columns(dim: int) -> slice:

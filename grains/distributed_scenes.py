@@ -1,7 +1,8 @@
 """Scenes of the distributed grain solver with a known answer, shared by the tests and
 ``bench/grains_distributed.py``; each runs on the ranks of ``comm`` and returns the same dict
-on every rank. Run as ``mpiexec -n N python -m grains.distributed_scenes OUT.json`` to write
-all four (the tests' 3-rank case).
+on every rank. Run as ``mpiexec -n N python -m grains.distributed_scenes OUT.json [NAME ...]``
+to write those named (default: all four; ``deposit_large``: 24 x 12 grains), the tests'
+3-rank cases.
 
 - ``column``: a vertical column of disks on a floor, cut by horizontal rank boundaries: at rest
   each contact carries the weight of the grains above it;
@@ -44,26 +45,29 @@ def _solver(comm, x, r, v, partition, config, walls, gravity, **options):
     )
 
 
-def column(comm, n=40, steps=200, dt=1e-4, block_sweeps=3, owner_of=None) -> dict:
-    """A column of ``n`` disks (r 1 mm) at x = 0 on a floor at y = 0, ranks owning horizontal
-    slabs (or ``owner_of``'s parts): after ``steps`` steps, the floor's force over the column's
-    weight and the largest relative error of a contact's force against the weight above it."""
+def column(comm, n=40, steps=200, dt=1e-4, block_sweeps=3, owner_of=None, dim=2) -> dict:
+    """A column of ``n`` disks (or spheres, ``dim`` 3; r 1 mm) at x = 0 on a floor at y = 0,
+    ranks owning horizontal slabs (or ``owner_of``'s parts): after ``steps`` steps, the floor's
+    force over the column's weight and the largest relative error of a contact's force
+    against the weight above it."""
     r = 1e-3
-    x = np.c_[np.zeros(n), r + 2 * r * np.arange(n)]
+    x = np.zeros((n, dim))
+    x[:, 1] = r + 2 * r * np.arange(n)
     rr = np.full(n, r)
     partition = owner_of or SlabPartition(0.0, 2 * r * n, comm.size, axis=1)
-    floor = Walls.from_planes([[0.0, 0.0]], [[0.0, 1.0]])
+    up = np.eye(dim)[1]
+    floor = Walls.from_planes([np.zeros(dim)], [up])
     solver = _solver(
-        comm, x, rr, np.zeros((n, 2)), partition, _config(1e-7), floor, (0.0, -GRAVITY),
+        comm, x, rr, np.zeros((n, dim)), partition, _config(1e-7), floor, -GRAVITY * up,
         block_sweeps=block_sweeps,
     )  # fmt: skip
-    weight = DENSITY * np.pi * r**2 * GRAVITY  # one disk, N per metre of depth
+    weight = DENSITY * GRAVITY * (np.pi * r**2 if dim == 2 else 4.0 / 3.0 * np.pi * r**3)
     exchanges = []
     start = time.perf_counter()
     for _ in range(steps):
         exchanges.append(solver.step(dt).exchanges)
     elapsed = time.perf_counter() - start
-    floor_force = -solver.wall_impulses()[0, 1] / dt
+    floor_force = -solver.wall_impulses()[0, 1] / dt  # weight: N (2D: per metre of depth)
     a, b, pn = solver.contact_impulses()
     pair = b >= 0
     # contact (a, a + 1) carries the n - a - 1 disks above it; the floor's, all n
@@ -140,7 +144,7 @@ def crossing(comm, steps=150, dt=1e-4, speed=1.0) -> dict:
     }
 
 
-def deposit(comm, columns=16, rows=8, steps=800, dt=2e-4, block_sweeps=3) -> dict:
+def deposit(comm, columns=16, rows=8, steps=800, dt=2e-4, block_sweeps=3, **options) -> dict:
     """``columns`` x ``rows`` disks (r 0.8-1.2 mm) dropped into a box with random velocities,
     ranks owning vertical slabs, and the same grains stepped by the serial ``GrainSolver``:
     packing fraction (below the mean top of the highest ``columns`` grains) and coordination
@@ -156,7 +160,16 @@ def deposit(comm, columns=16, rows=8, steps=800, dt=2e-4, block_sweeps=3) -> dic
     walls = Walls.box([0.0, 0.0], [width, 1.0])
     partition = SlabPartition(0.0, width, comm.size, axis=0)
     solver = _solver(
-        comm, x, r, v, partition, config, walls.copy(), (0.0, -GRAVITY), block_sweeps=block_sweeps
+        comm,
+        x,
+        r,
+        v,
+        partition,
+        config,
+        walls.copy(),
+        (0.0, -GRAVITY),
+        block_sweeps=block_sweeps,
+        **options,
     )
     caps, exchanges = 0, []
     start = time.perf_counter()
@@ -168,13 +181,17 @@ def deposit(comm, columns=16, rows=8, steps=800, dt=2e-4, block_sweeps=3) -> dic
     xd = np.concatenate(comm.allgather(solver.state.x))
     rd = np.concatenate(comm.allgather(solver.state.r))
     _, b, pn = solver.contact_impulses()
-    loaded = comm.allreduce(int(np.sum(pn[b >= 0] > 0)))
+    pair_pn = np.concatenate(comm.allgather(pn[b >= 0]))
+    loaded = int(np.sum(pair_pn > 0))
     serial_state = GrainState.from_radii(x, r, DENSITY, v=v)
     serial = GrainSolver(serial_state, config, walls.copy(), gravity=(0.0, -GRAVITY))
     for _ in range(steps):
         serial.step(dt)
     contacts = serial.contacts()
-    serial_loaded = int(np.sum((contacts.j >= 0) & (contacts.pn > 0)))
+    serial_pn = contacts.pn[contacts.j >= 0]
+    serial_loaded = int(np.sum(serial_pn > 0))
+    # contacts carrying more than 1e-3 of the mean pair force (not those at round-off)
+    cut = 1e-3 * serial_pn[serial_pn > 0].mean()
 
     def packing(xp, rp):
         top = np.sort(xp[:, 1] + rp)[-columns:].mean()
@@ -186,6 +203,8 @@ def deposit(comm, columns=16, rows=8, steps=800, dt=2e-4, block_sweeps=3) -> dic
         "serial_packing_fraction": packing(serial_state.x, serial_state.r),
         "coordination": 2.0 * loaded / n,
         "serial_coordination": 2.0 * serial_loaded / n,
+        "coordination_above_1e-3": 2.0 * int(np.sum(pair_pn > cut)) / n,
+        "serial_coordination_above_1e-3": 2.0 * int(np.sum(serial_pn > cut)) / n,
         "cap_hits": int(caps),
         "serial_cap_hits": int(serial.cap_hits),
         "mean_exchanges": float(np.mean(exchanges)),
@@ -200,7 +219,11 @@ if __name__ == "__main__":
     from mpi4py import MPI
 
     world = MPI.COMM_WORLD
-    results = {name: scene(world) for name, scene in SCENES.items()}
+    names = sys.argv[2:] or list(SCENES)
+    sizes = {"deposit_large": dict(columns=24, rows=12)}
+    results = {
+        name: SCENES[name.removesuffix("_large")](world, **sizes.get(name, {})) for name in names
+    }
     if world.rank == 0:
         with open(sys.argv[1], "w") as f:
             json.dump(results, f, indent=1)

@@ -144,12 +144,14 @@ def crossing(comm, steps=150, dt=1e-4, speed=1.0) -> dict:
     }
 
 
-def deposit(comm, columns=16, rows=8, steps=800, dt=2e-4, block_sweeps=3, **options) -> dict:
+def deposit(
+    comm, columns=16, rows=8, steps=800, dt=2e-4, block_sweeps=3, seed=3, **options
+) -> dict:
     """``columns`` x ``rows`` disks (r 0.8-1.2 mm) dropped into a box with random velocities,
     ranks owning vertical slabs, and the same grains stepped by the serial ``GrainSolver``:
     packing fraction (below the mean top of the highest ``columns`` grains) and coordination
-    (contacts carrying a force per grain, times 2) of both."""
-    rng = np.random.default_rng(3)
+    (contacts carrying a force per grain, times 2) of both; ``seed`` draws the grains."""
+    rng = np.random.default_rng(seed)
     n = columns * rows
     width = columns * 2.5e-3
     idx = np.stack(np.meshgrid(np.arange(columns), np.arange(rows), indexing="ij"), -1)

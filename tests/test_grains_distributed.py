@@ -133,3 +133,15 @@ def test_the_debug_check_finds_duplicated_ids(comm):
             comm, state, np.zeros_like(ids), config, owner_of=SlabPartition(0, 4e-3, comm.size),
             check=True,
         )  # fmt: skip
+
+
+def test_grains_import_neither_mpi4py_nor_dolfinx():
+    """The distributed solver takes the caller's communicator: grains alone stay MPI-free."""
+    code = (
+        "import sys, grains, grains.distributed, grains.distributed_scenes; "
+        "print(sorted(m for m in ('mpi4py', 'dolfinx') if m in sys.modules))"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PMI", "MPI", "HYDRA"))}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

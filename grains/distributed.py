@@ -36,14 +36,18 @@ import numpy as np
 
 from grains.config import GrainsConfig
 from grains.distributed_cg import normal_correction
-from grains.gauss_seidel import BODY_COLUMNS, CONTACT_COLUMNS, iterate, warm_start
+from grains.gauss_seidel import (
+    BODY_COLUMNS,
+    CONTACT_COLUMNS,
+    IMPULSE_COLUMNS,
+    iterate,
+    warm_start,
+)
 from grains.kernels import finish_step, free_velocity, pack_and_geometry, transfer_impulses
 from grains.neighbours import PAIR, cell_sort, facet_cells, find_candidates, make_grid
 from grains.partition import ExchangePlan, cube_keys, exchange, ghost_rows, linear_keys
 from grains.state import GrainState
 from grains.walls import Walls
-
-_STATE_COLUMNS = {2: 11, 3: 14}  # id, x, v, omega (+ angle in 2D), r, m, inertia, material, fixed
 
 
 @dataclass(frozen=True)
@@ -137,7 +141,7 @@ class DistributedGrainSolver:
         self._key_a = np.zeros(0, np.int64)
         self._key_b = np.zeros(0, np.int64)
         self._key_p = np.zeros((0, self._impulse_width))
-        self._last_pn_keyed = np.zeros(0)
+        self._last_pn = np.zeros(0)
         self._wall_rows = np.zeros(0, np.int64)
         self.cap_hits = 0
         self.steps = 0
@@ -174,7 +178,7 @@ class DistributedGrainSolver:
     def contact_impulses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """This rank's contacts of the last step: ids (a, b) (b = -1 - w for wall w) and their
         normal impulses [N s]."""
-        return self._key_a.copy(), self._key_b.copy(), self._last_pn_keyed.copy()
+        return self._key_a.copy(), self._key_b.copy(), self._last_pn.copy()
 
     # ------------------------------------------------------------------ step
     def step(
@@ -231,7 +235,7 @@ class DistributedGrainSolver:
         wm_loc = np.ascontiguousarray(loc[:, c + dim + ncol_w])
         wi_loc = np.ascontiguousarray(loc[:, c + dim + ncol_w + 1])
         # contacts
-        order, ci, cj, kind, C, gap = self._contacts(x, r, fixed, material, gid, n)
+        order, ci, cj, kind, C, gap, keys = self._contacts(x, r, fixed, material, gid, n)
         walls = self.walls
         nb = n_loc + walls.count
         B = np.empty((nb, BODY_COLUMNS[dim]))
@@ -261,7 +265,7 @@ class DistributedGrainSolver:
         st.omega[:] = w[:n].reshape(st.omega.shape)
         if dim == 2:
             st.angle[:] = angle[:n]
-        self._keep_impulses(order, ci, cj, kind, C, gid, n_loc)
+        self._keep_impulses(C, cj, gid, n_loc, *keys)
         migrated = self._migrate(self.owner_of(st.x))
         cap_hit = residual >= tolerance
         self.steps += 1
@@ -290,13 +294,15 @@ class DistributedGrainSolver:
 
     def _contacts(self, x, r, fixed, material, gid, n_own):
         """Candidate contacts among the local grains that this rank owns, in cell order, with
-        friction and warm-start impulses."""
+        friction and warm-start impulses: (order, ci, cj, kind, C, gap, (a, b, swap)), the
+        last their keys in local numbering (``_local_keys``)."""
         dim, walls = self.dim, self.walls
         n_loc = x.shape[0]
         if n_loc == 0:
             none = np.zeros(0, np.int64)
             table = np.zeros((0, CONTACT_COLUMNS[dim]))
-            return none, none, none, np.zeros(0, np.int8), table, np.zeros(0)
+            keys = (none, none, np.zeros(0, bool))
+            return none, none, none, np.zeros(0, np.int8), table, np.zeros(0), keys
         cell = 2.0 * float(r.max()) + self.alert
         lo, inv_h, dims = make_grid(x, cell, max_cells=4 * n_loc + 64)
         order, start = cell_sort(x, lo, inv_h, dims)
@@ -337,24 +343,21 @@ class DistributedGrainSolver:
         )  # fmt: skip
         if dim == 3:
             new_p[swap, 1:] *= -1.0
-        C[:, _impulse_columns(dim)] = new_p
-        return order, ci, cj, kind, C, np.zeros(nc)
+        C[:, IMPULSE_COLUMNS[dim]] = new_p
+        return order, ci, cj, kind, C, np.zeros(nc), (a, b, swap)
 
-    def _keep_impulses(self, order, ci, cj, kind, C, gid, n_loc):
-        """The step's impulses of the owned contacts, keyed by ids for the next step."""
+    def _keep_impulses(self, C, cj, gid, n_loc, a, b, swap):
+        """The step's impulses of the owned contacts, keyed by ids for the next step (the
+        local keys ``a``, ``b``, ``swap`` of ``_contacts``)."""
         dim = self.dim
-        pair = kind == PAIR
-        li = order[ci]
-        lj = np.where(pair, order[np.minimum(cj, n_loc - 1)], -1)
-        a, b, swap = _local_keys(li, lj, cj - n_loc, pair, gid, n_loc)
-        p = C[:, _impulse_columns(dim)].copy()
+        pair = b < n_loc
+        p = C[:, IMPULSE_COLUMNS[dim]].copy()
         if dim == 3:
             p[swap, 1:] *= -1.0
         self._key_a = gid[a]
         self._key_b = np.where(pair, gid[np.minimum(b, n_loc - 1)], n_loc - 1 - b)
         self._key_p = p
         col_pn = 6 if dim == 2 else 7
-        self._last_pn_keyed = C[:, col_pn].copy()
         self._wall_rows = np.flatnonzero(~pair)
         self._last_wall = cj - n_loc
         self._last_normal = C[:, :dim].copy()
@@ -383,7 +386,9 @@ class DistributedGrainSolver:
                 cg = normal_correction(
                     B, C, ci, cj, tol, self.dim,
                     lambda rows: self._accumulate(rows, owned_pos, ghost_pos),
-                    self._total, self._largest, self.correction_iterations,
+                    lambda value: self._gather(value).sum(),
+                    lambda value: self._gather(value).max(),
+                    self.correction_iterations,
                 )  # fmt: skip
                 correct = cg >= 0  # a correction that ran off is not tried again this step
             before[:] = B[ghost_pos, :nv]
@@ -403,28 +408,26 @@ class DistributedGrainSolver:
     def _accumulate(self, rows, owned_pos, ghost_pos) -> None:
         """Make per-body increments in body-row layout (nb, k) consistent over the ranks, in
         place: the ghost rows summed onto their owners, the owners' rows copied back."""
-        width = rows.shape[1]
-        received = self._plan.reverse(rows[ghost_pos], width)
-        rows[owned_pos] += _scatter_add(self._shared, received, owned_pos.size)
-        rows[ghost_pos] = self._plan.forward(rows[owned_pos[self._shared]], width)
+        rows[owned_pos] += self._onto_owners(rows[ghost_pos], owned_pos.size)
+        rows[ghost_pos] = self._plan.forward(rows[owned_pos[self._shared]], rows.shape[1])
 
-    def _total(self, value: float) -> float:
+    def _onto_owners(self, ghost_values, n_owned):
+        """(n_owned, k) sums over the ranks of the ghost rows' ``ghost_values`` (ghosts, k),
+        each onto its owned grain."""
+        received = self._plan.reverse(ghost_values, ghost_values.shape[1])
+        return _scatter_add(self._shared, received, n_owned)
+
+    def _gather(self, value: float) -> np.ndarray:
+        """``value`` of every rank."""
         every = np.empty(self.comm.size)
         self.comm.Allgather(np.array([value], np.float64), every)
-        return float(every.sum())
-
-    def _largest(self, value: float) -> float:
-        every = np.empty(self.comm.size)
-        self.comm.Allgather(np.array([value], np.float64), every)
-        return float(every.max())
+        return every
 
     def _exchange(self, B, owned_pos, ghost_pos, before, nv) -> float:
         """Ghost rows' velocity changes summed onto the owners, the owners' rows copied back;
         returns the largest velocity change [m/s] the exchange made to a row (an owned grain's
         by the other ranks' contacts, a ghost's by its owner's)."""
-        deltas = B[ghost_pos, :nv] - before
-        received = self._plan.reverse(deltas, nv)
-        increment = _scatter_add(self._shared, received, owned_pos.size)
+        increment = self._onto_owners(B[ghost_pos, :nv] - before, owned_pos.size)
         B[owned_pos, :nv] += increment
         synced = self._plan.forward(B[owned_pos[self._shared], :nv], nv)
         change = max(
@@ -442,6 +445,10 @@ class DistributedGrainSolver:
         bad = owner.shape != (st.n,) or (st.n and (owner.min() < 0 or owner.max() >= comm.size))
         if comm.allreduce(int(bad)):  # on every rank
             raise ValueError(f"owner_of: must give one rank in [0, {comm.size}) per grain")
+        if comm.size == 1:
+            if self.check:
+                self._check_ids()
+            return 0
         rank = comm.rank
         omega = st.omega.reshape(st.n, 1 if dim == 2 else 3)
         angle = [st.angle] if dim == 2 else []
@@ -449,10 +456,6 @@ class DistributedGrainSolver:
             [self.ids, st.x, st.v, omega, *angle, st.r, st.m, st.inertia, st.material, st.fixed]
         ).astype(np.float64)
         leave = owner != rank
-        if comm.size == 1:
-            if self.check:
-                self._check_ids()
-            return 0
         blocks = [rows[owner == q] if q != rank else rows[:0] for q in range(comm.size)]
         arrived = exchange(comm, blocks, rows.shape[1])
         keyed_owner = np.zeros(0, np.int64)
@@ -511,10 +514,6 @@ def _scatter_add(rows, values, count):
     for c in range(values.shape[1]):
         out[:, c] = np.bincount(rows, values[:, c], count)
     return out
-
-
-def _impulse_columns(dim: int) -> slice:
-    return slice(6, 8) if dim == 2 else slice(7, 11)
 
 
 def _local_keys(li, lj, wall, pair, gid, n_loc):

@@ -35,17 +35,15 @@ def apply_impulses(B, C, ci, cj, active, dpn, dpt, dim):
     n = C[active, :dim]
     if dim == 2:
         p = dpn[:, None] * n + dpt[:, None] * np.c_[-n[:, 1], n[:, 0]]
-        spin_j = spin_i = -dpt
+        turn = -dpt[:, None]  # both rims turn the same way
     else:
         p = dpn[:, None] * n + dpt
-        spin_j = spin_i = -np.cross(n, dpt)
+        turn = -np.cross(n, dpt)
     rows = np.concatenate([j, i])
     moves = np.concatenate([B[j, cw, None] * p, -B[i, cw, None] * p])
     np.add.at(B, (rows[:, None], np.arange(dim)[None, :]), moves)
-    ns = 1 if dim == 2 else 3
-    spin_j = np.reshape(spin_j, (len(j), ns))
-    spin_i = np.reshape(spin_i, (len(i), ns))
-    spin = np.concatenate([B[j, ck, None] * spin_j, B[i, ck, None] * spin_i])
+    ns = turn.shape[1]
+    spin = np.concatenate([B[j, ck, None] * turn, B[i, ck, None] * turn])
     np.add.at(B, (rows[:, None], dim + np.arange(ns)[None, :]), spin)
 
 
@@ -56,8 +54,7 @@ def normal_correction(B, C, ci, cj, tol, dim, accumulate, total, largest, max_it
     ``largest(values)`` reduce per-rank numbers over all ranks. Keeps the best iterate; undoes
     a correction that multiplies the largest normal residual by more than 100 (as the serial
     correction does, against a singular Delassus operator); returns -1 then."""
-    col_b, col_mn, col_mu, col_pn, (cw, _) = _columns(dim)
-    del col_b
+    _, col_mn, col_mu, col_pn, (cw, _) = _columns(dim)
     active = np.flatnonzero((C[:, col_pn] > 0.0) & (C[:, col_mn] > 0.0))
     i, j = ci[active], cj[active]
     n = C[active, :dim]

@@ -75,6 +75,7 @@ import numpy as np
 
 BODY_COLUMNS = {2: 5, 3: 8}
 CONTACT_COLUMNS = {2: 8, 3: 11}
+IMPULSE_COLUMNS = {2: slice(6, 8), 3: slice(7, 11)}  # pn, then pt (3D: a vector)
 ACTIVE_SWEEPS = 20  # sweeps over the loaded contacts between two full sweeps, at most
 
 

@@ -16,6 +16,7 @@ from grains.config import GrainsConfig
 from grains.gauss_seidel import (
     BODY_COLUMNS,
     CONTACT_COLUMNS,
+    IMPULSE_COLUMNS,
     gauss_seidel_2d,
     gauss_seidel_3d,
     gauss_seidel_plates_2d,
@@ -151,7 +152,7 @@ class GrainSolver:
         return a, b, swap
 
     def _impulse_columns(self):
-        return slice(6, 8) if self.dim == 2 else slice(7, 11)
+        return IMPULSE_COLUMNS[self.dim]
 
     def _canonical_impulses(self, C, swap):
         p = C[:, self._impulse_columns()].copy()

@@ -109,6 +109,15 @@ class DistributedGrainSolver:
             problems.append(f"ids: must have shape ({state.n},) (got {ids.shape})")
         if config.plates.active:
             problems.append("grains.plates.friction: must be 0 with distributed grains")
+        counts = {
+            "block_sweeps": (block_sweeps, 1, True),
+            "correction_every": (correction_every, 0, False),
+            "correction_iterations": (correction_iterations, 0, True),
+        }
+        for name, (value, least, optional) in counts.items():
+            if not ((optional and value is None) or (isinstance(value, int) and value >= least)):
+                allowed = f"an integer >= {least}" + (" or None" if optional else "")
+                problems.append(f"{name}: must be {allowed} (got {value!r})")
         r_max = max(comm.allgather(float(state.r.max()) if state.n else 0.0))
         r_min = min(comm.allgather(float(state.r.min()) if state.n else np.inf))
         alert = config.contact.alert_distance

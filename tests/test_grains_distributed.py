@@ -115,6 +115,9 @@ def _two_grains(comm):
         ({"halo": 1e-3}, "halo"),
         ({"config": GrainsConfig(plates=PlatesConfig(friction=0.3, gap=1e-3))}, "plates.friction"),
         ({"owner_of": lambda x: np.full(x.shape[0], 7)}, "owner_of"),
+        ({"block_sweeps": 0}, "block_sweeps"),
+        ({"correction_every": -1}, "correction_every"),
+        ({"correction_iterations": 2.5}, "correction_iterations"),
     ],
 )
 def test_bad_distributed_input_is_refused_on_every_rank(comm, options, field):

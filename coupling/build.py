@@ -221,6 +221,50 @@ def drag_parameters(config, phases) -> DragParameters:
     )
 
 
+def check_distributed(sim) -> None:
+    """Refuse, on every rank before any work, what distributed grains
+    (``coupling.distributed_grains``) do not do yet, naming the field."""
+    if not sim.distributed:
+        return
+    scene, problems = sim.scene, []
+    if sim.adapt is not None:
+        problems.append("adapt: must be absent (no remeshing)")
+    if scene.output.checkpoint_every:
+        problems.append("output.checkpoint_every: must be 0 (no checkpoints)")
+    if scene.grains.plates.active:
+        problems.append("grains.plates.friction: must be 0")
+    if problems:
+        raise ValueError(
+            "coupling.distributed_grains = true: " + "; ".join(problems) + " with distributed "
+            "grains (docs/parallel.md)"
+        )
+
+
+def distribute_grains(sim) -> None:
+    """Keep on each rank the grains of its owned cells (the lowest rank's where a centre lies
+    on a boundary between ranks), under a ``grains.DistributedGrainSolver`` whose grains
+    migrate with the mesh's owners (``GrainLocator.owners``). Collective."""
+    from coupling.persistence import GRAIN_FIELDS
+    from grains.distributed import DistributedGrainSolver
+    from grains.state import GrainState
+
+    st = sim.state
+    mine, outside = sim.locator.split(st.x)
+    if outside.size:
+        raise ValueError(
+            f"grains: {outside.size} grain(s) outside the mesh at the start (first: "
+            f"{int(outside[0])} at {st.x[outside[0]]})"
+        )
+    state = GrainState(
+        **{k: None if getattr(st, k) is None else getattr(st, k)[mine].copy() for k in GRAIN_FIELDS}
+    )
+    sim.grain_solver = DistributedGrainSolver(
+        sim.comm, state, np.flatnonzero(mine), sim.scene.grains, sim.walls,
+        sim.scene.gravity, owner_of=sim.locator.owners,
+    )  # fmt: skip
+    sim.state, sim.grain_ids = sim.grain_solver.state, sim.grain_solver.ids
+
+
 def outside_error(location, x, t: float) -> ValueError:
     """The error for grains found in no cell where they may not leave."""
     first = int(location.outside[0])
@@ -232,7 +276,7 @@ def outside_error(location, x, t: float) -> ValueError:
 
 def check_explicit_drag(sim) -> None:
     """Refuse up front an explicit drag that cannot be stable: dt K_n / rho_f >= 1."""
-    if sim.config.implicit_drag or not sim.config.two_way or sim.state.n == 0:
+    if sim.config.implicit_drag or not sim.config.two_way or sim.grain_count == 0:
         return
     forces = sim.forces(sim.sample_fluid(), sim.state.v)
     sim.set_implicit_drag(forces.coefficient)

@@ -74,6 +74,11 @@ class CouplingConfig:
             terminal velocity in the box's frame, not relative to the fluid it drags along.
         self_disturbance_width: the width sigma of that disturbance over the cell size, > 0
             (None: ``coupling.self_disturbance.SELF_DISTURBANCE_WIDTH``, fitted on the solver).
+        distributed_grains: each rank holds only the grains whose centre lies in its owned
+            cells, with ghosts for the contacts (``grains.DistributedGrainSolver``); porosity,
+            drag and the exchange are computed for its own grains (docs/parallel.md). False:
+            every rank holds every grain. Not yet with ``undisturbed_velocity``, plate friction,
+            remeshing or checkpoints.
     """
 
     drag_law: DragLaw = "di_felice"
@@ -93,12 +98,13 @@ class CouplingConfig:
     drag_voidage_2d: Literal["area", "hoomans"] = "area"
     undisturbed_velocity: bool = False
     self_disturbance_width: float | None = None
+    distributed_grains: bool = False
 
     def __post_init__(self):
         width = self.self_disturbance_width
         for name in ("porosity_redistribution", "implicit_drag", "two_way", "remove_outside",
                      "exact_exchange", "dense_relaxation", "grain_response",
-                     "undisturbed_velocity"):  # fmt: skip
+                     "undisturbed_velocity", "distributed_grains"):  # fmt: skip
             check(name, isinstance(getattr(self, name), bool), "true or false", getattr(self, name))
         check("drag_law", self.drag_law in DRAG_LAWS, f"one of {sorted(DRAG_LAWS)}", self.drag_law)
         check("pressure_response", self.pressure_response in PRESSURE_RESPONSES,

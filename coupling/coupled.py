@@ -60,7 +60,8 @@ class CoupledSimulation:
 
     Args:
         scene: a ``coupling.scene.Scene``.
-        comm: the MPI communicator (the mesh is distributed over it; grains are replicated).
+        comm: the MPI communicator (the mesh is distributed over it; the grains are
+            replicated, or with ``coupling.distributed_grains`` each rank holds its own).
         grains: the initial grain state (``grains.state.GrainState``); None with a grains
             section: a gravity deposit of ``grains.generation`` in the mesh's box.
         walls: obstacles for the grains (``grains.walls.Walls``); None: the mesh boundary's
@@ -83,6 +84,14 @@ class CoupledSimulation:
         self.dim = scene.dim
         self.config: CouplingConfig = scene.coupling or CouplingConfig()
         cfg = self.config
+        #: each rank holds its own grains (``CouplingConfig.distributed_grains``)
+        self.distributed = bool(cfg.distributed_grains and scene.fluid and scene.grains)
+        #: with distributed grains, the global ids of this rank's grains (else None)
+        self.grain_ids = None
+        self.migrated_total = 0  # grains that changed rank (distributed grains)
+        #: per-grain arrays of others (diagnostics) that go with a grain that changes rank or
+        #: is removed, as (holder, attribute name) (distributed grains)
+        self.carried: list[tuple[object, str]] = []
         self.porosity_update = porosity_update or RelaxedPorosity.from_config(cfg)
         self.response = drag_response or (
             GrainResponse() if cfg.grain_response else LockedResponse()
@@ -117,6 +126,7 @@ class CoupledSimulation:
         """Build every part the scene asks for, in order (and remesh once if ``adapt.at_start``);
         returns self."""
         remeshing.check_adapt(self.adapt, self.scene, self._initial_grains)
+        build.check_distributed(self)
         self.build(BUILD_STEPS)
         self.initialised = True
         if self.adapt is not None and self.adapt.at_start:
@@ -166,8 +176,10 @@ class CoupledSimulation:
     def _build_locator(self):
         from coupling.locate import GrainLocator
 
-        self.locator = GrainLocator(self.domain.mesh)
+        self.locator = GrainLocator(self.domain.mesh, replicated=not self.distributed)
         build.check_scales(self.domain.mesh, self.comm, self.state)
+        if self.distributed and self.grain_ids is None:
+            build.distribute_grains(self)
 
     def _build_porosity(self):
         from coupling.porosity import grain_volume
@@ -175,7 +187,9 @@ class CoupledSimulation:
         cfg = self.config
         self._build_exchange()
         self.grain_volume = grain_volume(self.state.r, self.dim)
-        self.exchange = MomentumExchange(self.state.n, self.dim, cfg.debt_delivery)
+        self.exchange = MomentumExchange(
+            self.state.n, self.dim, cfg.debt_delivery, self.comm if self.distributed else None
+        )
         self.response.reset(self.state.n)
         self.locate()
         if cfg.two_way:
@@ -259,7 +273,7 @@ class CoupledSimulation:
                 if self.self_disturbance is not None:
                     self.self_disturbance.update(
                         location, fluid.drag, self.porosity.nodal_volume, self.drag_parameters,
-                        st.m, dt, self.comm,
+                        st.m, dt, None if self.distributed else self.comm,
                     )  # fmt: skip
                 at_start = self.sample_fluid()  # u^n at x^n
                 if cfg.implicit_drag:
@@ -297,9 +311,11 @@ class CoupledSimulation:
                     at_new, v_free,
                 )  # fmt: skip
             with self.timer("contacts"):
+                moving = {"migrate": False} if self.distributed else {}
                 grain_stats = self.grain_solver.step(
-                    h, force=pressure_force, drag_coefficient=rate, fluid_velocity=at_new.u
-                )
+                    h, force=pressure_force, drag_coefficient=rate, fluid_velocity=at_new.u,
+                    **moving,
+                )  # fmt: skip
                 tally.add(grain_stats)
             accumulate_drag(c, at_new.u, st.v, received)  # += c_p (u - v)
         with self.timer("coupling"):
@@ -323,11 +339,12 @@ class CoupledSimulation:
                     received - pressure_force, np.linalg.norm(at_new.u - st.v, axis=1), c,
                     K_fluid if implicit else np.zeros(st.n), at_new.a,
                 )  # fmt: skip
-            removed = removal.relocate(self, self.t + dt)
+            relocate = removal.migrate if self.distributed else removal.relocate
+            removed = relocate(self, self.t + dt)
         return CoupledStepStats(
             t=self.t + dt, fluid=fluid_stats, grains=grain_stats, removed=removed,
             fluid_force=fluid_force, grain_force=grain_force,
-            debt=self.exchange.debt.sum(axis=0) if two_way else np.zeros(self.dim), dt=dt,
+            debt=self.exchange.debt_total() if two_way else np.zeros(self.dim), dt=dt,
             **tally.fields(),
         )  # fmt: skip
 
@@ -345,7 +362,7 @@ class CoupledSimulation:
             m = lag(phi_p) if lag is not None else (1 - phi_p) / phi_p
             responding = needed_share(responding, phi_p, m)
         responding[location.outside] = 0.0
-        return responding if responding.any() else None
+        return responding if self.grain_sum(float(responding.any())) else None
 
     @property
     def debt(self) -> np.ndarray:
@@ -404,7 +421,43 @@ class CoupledSimulation:
             run.write_fields(self.t, fields)
         if self.state is not None:
             omega = self.state.omega
-            run.write_grains(self.t, self.state.x, self.state.r, v=self.state.v, omega=omega)
+            ids = {} if self.grain_ids is None else {"id": self.grain_ids}
+            run.write_grains(
+                self.t, self.state.x, self.state.r, self.distributed, v=self.state.v,
+                omega=omega, **ids,
+            )  # fmt: skip
+
+    def grain_sum(self, value):
+        """A sum over this rank's grains made a sum over all grains: the identity with
+        replicated grains, a sum over the ranks with distributed ones (collective there)."""
+        return self.comm.allreduce(value) if self.distributed and self.comm.size > 1 else value
+
+    def grain_mean(self, values: np.ndarray) -> float:
+        """The mean of per-grain ``values`` (k,) over all grains (NaN where there are none);
+        with replicated grains NumPy's own mean."""
+        if not self.distributed:
+            return float(values.mean()) if values.size else float("nan")
+        total, count = self.grain_sum(np.array([values.sum(), values.size], dtype=np.float64))
+        return float(total / count) if count else float("nan")
+
+    def every_grain(self, values: np.ndarray) -> np.ndarray:
+        """Per-grain ``values`` of every grain, on every rank (with distributed grains
+        gathered, in rank order: for quantiles, one number per grain). Collective there."""
+        if self.distributed and self.comm.size > 1:
+            return np.concatenate(self.comm.allgather(np.asarray(values)))
+        return values
+
+    def grain_max(self, value: float) -> float:
+        """The largest over all grains of a per-rank maximum (``grain_sum``'s rule)."""
+        if self.distributed and self.comm.size > 1:
+            return self.comm.allreduce(value, op=MPI.MAX)
+        return value
+
+    @property
+    def grain_count(self) -> int:
+        """The number of grains in the whole simulation (0 without grains). Collective with
+        distributed grains."""
+        return 0 if self.state is None else int(self.grain_sum(self.state.n))
 
     def diagnostics(self) -> dict[str, float]:
         """Global scalars of the current state (SI units), the same on every rank."""
@@ -414,10 +467,14 @@ class CoupledSimulation:
         if self.state is not None:
             st = self.state
             speed = np.sqrt(np.sum(st.v**2, axis=1)) if st.n else np.zeros(1)
-            out["grains"] = float(st.n)
-            out["grain_max_speed"] = float(speed.max())
-            out["grain_mean_vy"] = float(st.v[:, 1].mean()) if st.n else 0.0
-            out["grain_kinetic_energy"] = st.kinetic_energy()
+            sums = self.grain_sum(np.array([st.n, st.v[:, 1].sum(), st.kinetic_energy()]))
+            out["grains"] = float(sums[0])
+            out["grain_max_speed"] = self.grain_max(float(speed.max()))
+            if self.distributed:
+                out["grain_mean_vy"] = float(sums[1] / sums[0]) if sums[0] else 0.0
+            else:
+                out["grain_mean_vy"] = float(st.v[:, 1].mean()) if st.n else 0.0
+            out["grain_kinetic_energy"] = float(sums[2])
         if self.coupled and self.config.two_way:
             out["momentum_defect"] = self.exchange.defect()
         return out
@@ -430,6 +487,8 @@ class CoupledSimulation:
         whole. Collective; returns the Path."""
         if not self.initialised:
             self.initialise()
+        if self.distributed:
+            raise ValueError("coupling.distributed_grains: checkpoints need replicated grains")
         return persistence.write(self, path, extra)
 
     def restore(self, path) -> "CoupledSimulation":
@@ -442,6 +501,8 @@ class CoupledSimulation:
             ValueError: not a checkpoint, of another mesh, or of a scene with other parts.
         """
         remeshing.check_adapt(self.adapt, self.scene, self._initial_grains)
+        if self.distributed:
+            raise ValueError("coupling.distributed_grains: restarts need replicated grains")
         remeshing.restore_mesh(self, path)
         persistence.restore(self, path)
         return self

@@ -48,10 +48,12 @@ class MomentumExchange:
     Args:
         n: number of grains. dim: 2 or 3. delivery: theta, the fraction of the debt delivered
             each step, in (0, 1].
+        comm: with distributed grains, the communicator over which the grains' sums are taken
+            (each rank holds its own grains' debts); None: the grains are replicated.
     """
 
-    def __init__(self, n: int, dim: int, delivery: float = 1.0):
-        self.dim, self.delivery = dim, float(delivery)
+    def __init__(self, n: int, dim: int, delivery: float = 1.0, comm=None):
+        self.dim, self.delivery, self.comm = dim, float(delivery), comm
         self.debt = np.zeros((n, dim))
         self.ledger = MomentumLedger(dim)
 
@@ -61,11 +63,22 @@ class MomentumExchange:
 
     def keep(self, keep: np.ndarray) -> None:
         """Keep the grains of the mask ``keep``; the others' debt is counted as lost."""
-        self.ledger.lost += self.debt[~keep].sum(axis=0)
+        self.ledger.lost += self.total(self.debt[~keep].sum(axis=0))
         self.debt = self.debt[keep]
 
+    def total(self, value):
+        """A sum over this rank's grains made a sum over all grains (the identity with
+        replicated grains). Collective with distributed grains."""
+        if self.comm is None or self.comm.size == 1:
+            return value
+        return self.comm.allreduce(value)
+
+    def debt_total(self) -> np.ndarray:
+        """sum_p d_p over all grains (N; 2D N/m)."""
+        return self.total(self.debt.sum(axis=0))
+
     def defect(self) -> float:
-        return self.ledger.defect(self.debt.sum(axis=0))
+        return self.ledger.defect(self.debt_total())
 
     def send(self, location, load, extra=None) -> tuple[np.ndarray, np.ndarray]:
         """Deliver theta d_p of every located grain into the fluid's nodal ``load`` (a
@@ -79,7 +92,7 @@ class MomentumExchange:
             minus_sent -= extra
             delivered = delivered + _column_sums(np.where(held[:, None], extra, 0.0))
         reaction_loads(location, minus_sent, load)  # f_n = sum_p (theta d_p + e_p) N_n(x_p)
-        return delivered, held
+        return self.total(delivered), held
 
     def settle(self, received, n_sub, pressure_force, fluid_at_grains, *, two_way, implicit,
                fluid_coefficient, u_s, volume, delivered, held, drag_taken, pressure_taken,
@@ -113,6 +126,7 @@ class MomentumExchange:
             received, n_sub, pressure_force, fluid_coefficient if implicit else volume, at.u,
             u_s if implicit else received, at.found, implicit, owed, got,
         )  # fmt: skip
+        grain_force, got_total = self.total(grain_force), self.total(got_total)
         fluid_force = np.zeros(self.dim)
         kept = pressure_force
         if two_way and responding is not None:
@@ -129,11 +143,11 @@ class MomentumExchange:
             else:
                 # what the fluid's implicit terms did not take (with pressure_response = "off"
                 # or "needed", also the untaken share of the grains' response), dropped
-                ledger.lost += owed.sum(axis=0)
+                ledger.lost += self.total(owed.sum(axis=0))
             if pressure_taken is not None:
                 # the fluid took +V_p G^{n+1}(x_p) for grain p: no debt per grain
                 fluid_force += pressure_taken
-                pressure_sum = _column_sums(kept)
+                pressure_sum = self.total(_column_sums(kept))
                 self.spread(-pressure_sum - pressure_taken, volume, held, self.debt)
             else:
                 self.debt -= pressure_force
@@ -146,7 +160,7 @@ class MomentumExchange:
         (``held``) in proportion to ``weights`` (out += (w / sum w) total; nothing, and the
         total counted as lost, when no grain can take it)."""
         w = np.where(held, weights, 0.0)
-        s = w.sum()
+        s = self.total(w.sum())
         if s > 0:
             _spread_kernel(w, s, np.asarray(total, dtype=np.float64), out)
         else:

@@ -7,6 +7,10 @@ owned cells, through a uniform background grid of cell bounding boxes. A grain f
 ranks (it lies on an inter-process facet) is given to the lowest rank, so that every grain is
 held by exactly one rank; grains held by no rank are outside the domain and are listed.
 
+With distributed grains (``GrainLocator(mesh, replicated=False)``) each rank holds only the
+grains it owns, which lie in its owned cells: ``locate`` is then local, and ``owners`` finds
+the rank of the grains that have moved out of them (for ``grains.DistributedGrainSolver``).
+
 Driver/kernel split: ``GrainLocator`` unpacks the mesh once into flat arrays (vertex coordinates,
 the cell -> vertex geometry dofmap, the inverse affine maps, the cell neighbours across each
 facet and the background grid); the ``@njit`` kernels see only those arrays.
@@ -36,7 +40,8 @@ class GrainLocation:
             ``cells[i] == -1``. Each held row sums to 1 to round-off.
         owned: (n,) bool, True where this rank holds grain i (exactly one rank per located grain).
         outside: (k,) int64, indices of the grains found in no cell on any rank (the same list on
-            every rank). They take no part in porosity, sampling or loads.
+            every rank). They take no part in porosity, sampling or loads. With distributed
+            grains: this rank's grains found in none of its owned cells.
     """
 
     cells: np.ndarray
@@ -208,12 +213,16 @@ class GrainLocator:
         bins_per_cell: background grid bins per owned cell (about 1: one to a few candidate cells
             per bin).
         max_walk: the most neighbour steps tried from the previous cell before the grid is used.
+        replicated: every rank holds every grain (True), or each rank its own grains, which lie
+            in its owned cells (False: distributed grains; ``locate`` is then not collective).
 
     ``locate(points)`` remembers the cells it found and starts the next call from them when the
     number of points is the same (the grains of one simulation); ``reset()`` forgets them.
     """
 
-    def __init__(self, mesh, *, bins_per_cell: float = 1.0, max_walk: int = 32):
+    def __init__(
+        self, mesh, *, bins_per_cell: float = 1.0, max_walk: int = 32, replicated: bool = True
+    ):
         if not bins_per_cell > 0:
             raise ValueError(f"bins_per_cell: must be > 0 (got {bins_per_cell!r})")
         if not (isinstance(max_walk, int) and max_walk >= 0):
@@ -229,6 +238,7 @@ class GrainLocator:
         if cell_nodes.shape[1] != tdim + 1:
             raise ValueError(f"mesh: must be simplicial (got {cell_nodes.shape[1]} nodes per cell)")
         self.comm = mesh.comm
+        self.replicated = bool(replicated)
         self.tdim = tdim
         self.max_walk = max_walk
         self.num_owned_cells = mesh.topology.index_map(tdim).size_local
@@ -291,12 +301,16 @@ class GrainLocator:
         return cells, weights
 
     def locate(self, points: np.ndarray) -> GrainLocation:
-        """Locate the grain centres ``points`` (n, gdim) in m, the same on every rank. Collective.
+        """Locate the grain centres ``points`` (n, gdim) in m, the same on every rank. Collective
+        (with distributed grains: this rank's grains in its owned cells, not collective).
 
         Walks from the previous call's cells when the number of grains is unchanged.
         """
         cells, weights = self.locate_local(points, self._previous)
         self._previous = cells.copy()
+        if not self.replicated:
+            outside = np.flatnonzero(cells < 0)
+            return GrainLocation(cells=cells, weights=weights, owned=cells >= 0, outside=outside)
         holder = np.where(cells >= 0, self.comm.rank, self.comm.size).astype(np.int32)
         if self.comm.size > 1:
             self.comm.Allreduce(MPI.IN_PLACE, holder, op=MPI.MIN)
@@ -307,3 +321,38 @@ class GrainLocator:
             weights[lost] = 0.0
         outside = np.flatnonzero(holder == self.comm.size)
         return GrainLocation(cells=cells, weights=weights, owned=owned, outside=outside)
+
+    def split(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Of replicated ``points`` (n, gdim) in m, the mask of those this rank takes (the
+        lowest rank whose owned cells hold a point takes it) and the indices of those in no
+        cell (the same on every rank): the start of distributed grains. Collective."""
+        cells, _ = self.locate_local(points)
+        holder = np.where(cells >= 0, self.comm.rank, self.comm.size).astype(np.int32)
+        if self.comm.size > 1:
+            self.comm.Allreduce(MPI.IN_PLACE, holder, op=MPI.MIN)
+        return holder == self.comm.rank, np.flatnonzero(holder == self.comm.size)
+
+    def owners(self, points: np.ndarray) -> np.ndarray:
+        """The rank whose owned cells hold each of this rank's ``points`` (n, gdim) in m (-1:
+        none, the point left the mesh): this rank where its own cells hold the point, else the
+        lowest rank that finds it among the points that left their rank (gathered on every
+        rank: a few per step). Collective; distributed grains only."""
+        if self.replicated:
+            raise ValueError("owners: only for distributed grains (GrainLocator(replicated=False))")
+        comm = self.comm
+        cells, _ = self.locate_local(points, self._previous)
+        owner = np.where(cells >= 0, comm.rank, -1).astype(np.int64)
+        if comm.size == 1:
+            return owner
+        lost = np.flatnonzero(cells < 0)
+        moving = np.ascontiguousarray(np.asarray(points, np.float64)[lost, : self.tdim])
+        every = comm.allgather(moving)
+        counts = [block.shape[0] for block in every]
+        if sum(counts):
+            found, _ = self.locate_local(np.concatenate(every))
+            holder = np.where(found >= 0, comm.rank, comm.size).astype(np.int32)
+            comm.Allreduce(MPI.IN_PLACE, holder, op=MPI.MIN)
+            start = sum(counts[: comm.rank])
+            mine = holder[start : start + lost.size]
+            owner[lost] = np.where(mine == comm.size, -1, mine)
+        return owner

@@ -122,8 +122,10 @@ def _temporal_xdmf(name: str, grids: list[str]) -> str:
 
 
 class GrainWriter:
-    """grains/NNNNNN.h5, one HDF5 file per snapshot, and grains.xdmf, their temporal collection;
-    rank 0 writes (grains are replicated on every rank, so rank 0 holds them all).
+    """grains/NNNNNN.h5, one HDF5 file per snapshot, and grains.xdmf, their temporal collection.
+    Replicated grains: rank 0 holds them all and writes. Distributed grains
+    (``distributed=True``): rank 0 makes the file, then each rank writes its own rows in turn
+    (rank order; the global ids in ``id``): the bed is never gathered on one rank.
 
     Each snapshot file is written under a temporary name and renamed when complete, and the
     XDMF is rewritten (atomically) after it: a run killed at any moment leaves every earlier
@@ -136,29 +138,52 @@ class GrainWriter:
         self.comm = comm
         self.grids: list[str] = []
 
-    def write(self, t: float, x: np.ndarray, r: np.ndarray, **arrays: np.ndarray) -> None:
-        """Store grain centres ``x`` (n, dim), radii ``r`` (n,) and named per-grain arrays."""
-        if self.comm.rank != 0:
-            return
+    def write(
+        self, t: float, x: np.ndarray, r: np.ndarray, distributed: bool = False,
+        **arrays: np.ndarray,
+    ) -> None:  # fmt: skip
+        """Store grain centres ``x`` (n, dim), radii ``r`` (n,) and named per-grain arrays
+        (this rank's rows with ``distributed``; collective then)."""
         import h5py
 
-        x = np.ascontiguousarray(x, dtype=float)
-        n, dim = x.shape
-        self.folder.mkdir(exist_ok=True)
+        comm = self.comm
+        data = {"x": np.ascontiguousarray(x, dtype=float), "radius": np.asarray(r, dtype=float)}
+        data |= {key: np.asarray(value) for key, value in arrays.items()}
+        distributed = distributed and comm.size > 1
+        counts = comm.allgather(data["x"].shape[0]) if distributed else [data["x"].shape[0]]
+        if comm.rank != 0 and not distributed:
+            return
+        n, dim = sum(counts), data["x"].shape[1]
         name = f"{len(self.grids):06d}.h5"
         temporary = self.folder / (name + ".tmp")
-        with h5py.File(temporary, "w") as file:
-            file.attrs["time"] = t
-            file.attrs["time_units"] = "s"
-            file.create_dataset("x", data=x).attrs["units"] = "m"
-            file.create_dataset("radius", data=np.asarray(r, dtype=float)).attrs["units"] = "m"
-            for key, value in arrays.items():
-                file.create_dataset(key, data=np.asarray(value))
+        if comm.rank == 0:
+            self.folder.mkdir(exist_ok=True)
+            with h5py.File(temporary, "w") as file:
+                file.attrs["time"] = t
+                file.attrs["time_units"] = "s"
+                for key, value in data.items():
+                    file.create_dataset(key, shape=(n, *value.shape[1:]), dtype=value.dtype)
+                file["x"].attrs["units"] = file["radius"].attrs["units"] = "m"
+                if not distributed:
+                    for key, value in data.items():
+                        file[key][...] = value
+        if distributed:
+            start = sum(counts[: comm.rank])
+            for turn in range(comm.size):
+                comm.Barrier()
+                if turn == comm.rank and counts[turn]:
+                    with h5py.File(temporary, "r+") as file:
+                        for key, value in data.items():
+                            file[key][start : start + counts[turn]] = value
+            comm.Barrier()
+            if comm.rank != 0:
+                self.grids.append("")  # (the count of snapshots, kept on every rank)
+                return
         os.replace(temporary, self.folder / name)
         h5 = f"{self.folder.name}/{name}"
         attributes = [("radius", "Scalar", (n,))]
         for key, value in arrays.items():
-            shape = np.shape(value)
+            shape = (n, *np.shape(value)[1:])
             kind = "Vector" if len(shape) == 2 and shape[1] in (2, 3) else "Scalar"
             attributes.append((key, kind, shape))
         attribute_xml = "".join(
@@ -378,11 +403,12 @@ class Run:
             with self.timer("output"):
                 self.field_writer.write(t, functions)
 
-    def write_grains(self, t: float, x, r, **arrays) -> None:
-        """Write grain centres, radii and per-grain arrays (v, omega, ...) at time ``t``."""
+    def write_grains(self, t: float, x, r, distributed: bool = False, **arrays) -> None:
+        """Write grain centres, radii and per-grain arrays (v, omega, ...) at time ``t``
+        (``distributed``: this rank's grains; collective)."""
         if self.scene.output.grains:
             with self.timer("output"):
-                self.grain_writer.write(t, x, r, **arrays)
+                self.grain_writer.write(t, x, r, distributed, **arrays)
 
     def save_png(self, name: str, figure, show: bool = True) -> None:
         """Save a matplotlib figure as NAME.png (rank 0; in a notebook also shown, unless

@@ -28,6 +28,60 @@ def relocate(sim, t: float) -> int:
     keep_grains(sim, keep)
     sim.location = sim.locator.locate(sim.state.x)
     removed = int((~keep).sum())
+    _count_removed(sim, removed, through_walls, t)
+    return removed
+
+
+def migrate(sim, t: float) -> int:
+    """``relocate`` for distributed grains: each rank's grains go to the rank whose owned
+    cells hold their new centres (``GrainLocator.owners``), with their debts and drag
+    response; those in no cell are removed. Returns how many were removed over all ranks.
+    Collective."""
+    from coupling.porosity import grain_volume
+
+    solver, comm, st = sim.grain_solver, sim.comm, sim.state
+    owner = sim.locator.owners(st.x)
+    out = owner < 0
+    removed = int(comm.allreduce(int(out.sum())))
+    if removed:
+        if not sim.config.remove_outside:
+            raise GrainsLeftMesh(f"grains: {removed} grain(s) outside the mesh at t = {t} s")
+        through_walls = int(comm.allreduce(int(np.count_nonzero(
+            ~beyond_open_side(sim.scene, st.x[out])))))  # fmt: skip
+        keep = ~out
+        solver.keep(keep)
+        sim.exchange.keep(keep)
+        sim.response.keep(keep)
+        if sim.self_disturbance is not None:
+            sim.self_disturbance.keep(keep)
+        for holder, name in sim.carried:
+            setattr(holder, name, getattr(holder, name)[keep])
+        owner = owner[keep]
+        _count_removed(sim, removed, through_walls, t)
+    rows = _per_grain_rows(sim)
+    left, carried = solver.migrate(owner, [getattr(holder, name) for holder, name in rows])
+    sim.migrated_total += int(comm.allreduce(left))
+    for (holder, name), value in zip(rows, carried, strict=True):
+        shape = getattr(holder, name).shape[1:]
+        setattr(holder, name, np.ascontiguousarray(value.reshape(value.shape[0], *shape)))
+    sim.state, sim.grain_ids = solver.state, solver.ids
+    sim.grain_volume = grain_volume(sim.state.r, sim.dim)
+    sim.location = sim.locator.locate(sim.state.x)
+    lost = int(comm.allreduce(sim.location.outside.size))
+    if lost:  # (owners and locate use the same search)
+        raise RuntimeError(f"grains: {lost} migrated grain(s) not found in their new rank's cells")
+    return removed
+
+
+def _per_grain_rows(sim) -> list[tuple[object, str]]:
+    """The coupling's per-grain arrays that go with a migrating grain: (holder, attribute)."""
+    rows = [(sim.exchange, "debt"), (sim.response, "held")]
+    if sim.self_disturbance is not None:
+        rows += [(sim.self_disturbance, name) for name in (*sim.self_disturbance.RECORDED, "shift")]
+    return rows + sim.carried
+
+
+def _count_removed(sim, removed: int, through_walls: int, t: float) -> None:
     sim.removed_total += removed
     sim.removed_through_walls += through_walls
     log.info("%d grain(s) left the domain at t = %.6g s (%d so far)", removed, t,
@@ -38,7 +92,6 @@ def relocate(sim, t: float) -> int:
             "too fast for the grain step (fewer than grains_substeps?)",
             through_walls, t, sim.removed_through_walls,
         )  # fmt: skip
-    return removed
 
 
 def keep_grains(sim, keep: np.ndarray) -> None:

@@ -150,8 +150,11 @@ def _sample_fluid_kernel(
         phi_out[i] = sphi
 
 
-def _combine(comm, block: np.ndarray) -> np.ndarray:
-    if comm.size > 1:
+def _combine(locator, block: np.ndarray) -> np.ndarray:
+    """Every grain's values on every rank (replicated grains: each rank sampled the grains
+    in its cells, zeros elsewhere); distributed grains keep their own."""
+    if locator.replicated and locator.comm.size > 1:
+        comm = locator.comm
         comm.Allreduce(MPI.IN_PLACE, block, op=MPI.SUM)
     return block
 
@@ -162,7 +165,7 @@ def sample_field(locator: GrainLocator, location: GrainLocation, function) -> np
     function.x.scatter_forward()
     out = np.zeros((location.num_grains, bs))
     _sample_kernel(location.cells, location.weights, dofs, bs, function.x.array, out, 0)
-    out = _combine(locator.comm, out)
+    out = _combine(locator, out)
     return out[:, 0] if bs == 1 else out
 
 
@@ -174,7 +177,7 @@ def sample_gradient(locator: GrainLocator, location: GrainLocation, function) ->
     function.x.scatter_forward()
     out = np.zeros((location.num_grains, locator.tdim))
     _gradient_kernel(location.cells, locator.inverse_map, dofs, function.x.array, out, 0)
-    return _combine(locator.comm, out)
+    return _combine(locator, out)
 
 
 def sample_fluid(
@@ -216,7 +219,7 @@ def sample_fluid(
         res["grad_p"][:] = 0.0
         _sample_kernel(location.cells, location.weights, gd, d, gradient.x.array, res["grad_p"], 0)
     for values in res.values():
-        _combine(locator.comm, values)
+        _combine(locator, values)
     found = np.ones(n, dtype=bool)
     found[location.outside] = False
     return FluidAtGrains(**res, found=found)

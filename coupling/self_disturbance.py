@@ -276,7 +276,8 @@ class SelfDisturbance:
         return {name: getattr(self, name) for name in self.RECORDED}
 
     def update(self, location, K, nodal_volume, parameters, mass, dt, comm):
-        """The shift for the coming step, (n, gdim) m/s, the same on every rank (collective):
+        """The shift for the coming step, (n, gdim) m/s, the same on every rank (collective;
+        ``comm`` None: distributed grains, each rank its own):
         from the recorded step, the fluid's drag coefficient field ``K`` (scalar P1 Function,
         kg/(m^3 s)), the nodal volumes of its nodes, the fluids (``coupling.drag.
         DragParameters``: the mixture's density and viscosity at the grains), the grains'
@@ -304,6 +305,9 @@ class SelfDisturbance:
             self.coefficient, self.fluid_coefficient, mass, dt, rho, mu, self.slip, self.drag,
             local,
         )  # fmt: skip
+        if comm is None:
+            self.shift = local
+            return self.shift
         self.shift = np.empty_like(local)
         comm.Allreduce(local, self.shift, op=MPI.SUM)
         return self.shift

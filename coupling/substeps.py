@@ -39,12 +39,14 @@ class SpeedSubsteps:
 
     def __call__(self, sim, dt: float, n_min: int, fluid_at_grains):
         state = sim.state
-        if state.n == 0:
+        if state.n == 0 and not sim.distributed:
             return n_min, None
         gravity = np.asarray(sim.scene.gravity, dtype=np.float64)
-        speed, c = contact_free_speed(
-            state, fluid_at_grains, sim.drag_parameters, sim.grain_volume, gravity, dt
-        )
+        speed, c = 0.0, np.zeros(0)
+        if state.n:  # (a rank without grains of its own takes part in the maximum)
+            speed, c = contact_free_speed(
+                state, fluid_at_grains, sim.drag_parameters, sim.grain_volume, gravity, dt
+            )
         if sim.comm.size > 1:
             speed = sim.comm.allreduce(speed, op=MPI.MAX)
         needed = math.ceil(dt * speed / (self.fraction * sim.grain_solver.alert))

@@ -79,7 +79,10 @@ class DistributedGrainSolver:
     Measured choices: docs/parallel.md.
 
     ``step(dt, force, torque, drag_coefficient, fluid_velocity)`` advances the owned grains and
-    migrates them; ``state`` and ``ids`` are replaced by the new owned set.
+    migrates them; ``state`` and ``ids`` are replaced by the new owned set. A caller with
+    per-grain arrays of its own (a coupled loop's debts) steps with ``migrate=False`` and then
+    calls ``migrate(owner, carry)``, which moves those arrays with the grains; ``keep(mask)``
+    drops grains (those that left the domain).
     """
 
     def __init__(
@@ -191,10 +194,12 @@ class DistributedGrainSolver:
 
     # ------------------------------------------------------------------ step
     def step(
-        self, dt: float, force=None, torque=None, drag_coefficient=None, fluid_velocity=None
-    ) -> DistributedStepStats:
+        self, dt: float, force=None, torque=None, drag_coefficient=None, fluid_velocity=None,
+        *, migrate: bool = True,
+    ) -> DistributedStepStats:  # fmt: skip
         """Advance by ``dt`` [s] (the arguments of ``GrainSolver.step``, for the owned
-        grains), then migrate."""
+        grains), then migrate (``migrate=False``: the grains stay with their owners until
+        ``migrate``)."""
         if not dt > 0:
             raise ValueError(f"dt: must be > 0 (got {dt!r})")
         t0 = time.perf_counter()
@@ -275,7 +280,7 @@ class DistributedGrainSolver:
         if dim == 2:
             st.angle[:] = angle[:n]
         self._keep_impulses(C, cj, gid, n_loc, *keys)
-        migrated = self._migrate(self.owner_of(st.x))
+        migrated = self._migrate(self.owner_of(st.x)) if migrate else 0
         cap_hit = residual >= tolerance
         self.steps += 1
         self.cap_hits += int(cap_hit)
@@ -291,6 +296,42 @@ class DistributedGrainSolver:
             migrated=int(totals[2]),
             time_step=time.perf_counter() - t0,
         )
+
+    def migrate(self, owner, carry=()) -> tuple[int, list[np.ndarray]]:
+        """Send the owned grains to ``owner`` (n,) ranks, with the per-grain arrays ``carry``
+        (each (n,) or (n, k)); returns (how many left this rank, the carried arrays in the new
+        order of ``state``). Collective."""
+        carry = [np.asarray(a, np.float64) for a in carry]
+        carry = [a.reshape(self.state.n, int(np.prod(a.shape[1:]))) for a in carry]
+        widths = [a.shape[1] for a in carry]
+        extra = np.hstack(carry) if carry else np.zeros((self.state.n, 0))
+        left, extra = self._migrate(owner, extra)
+        out, c = [], 0
+        for width in widths:
+            out.append(np.ascontiguousarray(extra[:, c : c + width]))
+            c += width
+        return left, out
+
+    def keep(self, keep: np.ndarray) -> int:
+        """Keep the owned grains of the mask ``keep`` (n,), drop the others with the warm-start
+        impulses they carry; returns how many were dropped over all ranks. Collective."""
+        keep = np.asarray(keep, bool)
+        if keep.shape != (self.state.n,):
+            raise ValueError(f"keep: must have shape ({self.state.n},) (got {keep.shape})")
+        if not keep.all():
+            st = self.state
+            kept = np.isin(self._key_a, self.ids[keep])
+            self._key_a, self._key_b = self._key_a[kept], self._key_b[kept]
+            self._key_p = np.ascontiguousarray(self._key_p[kept])
+            self.ids = self.ids[keep]
+            self.state = GrainState(
+                x=st.x[keep], v=st.v[keep], omega=st.omega[keep], r=st.r[keep], m=st.m[keep],
+                inertia=st.inertia[keep], material=st.material[keep], fixed=st.fixed[keep],
+                angle=None if st.angle is None else st.angle[keep],
+            )  # fmt: skip
+        dropped = int(self.comm.allreduce(int((~keep).sum())))
+        self.total -= dropped
+        return dropped
 
     # ------------------------------------------------------------------ pieces
     def _halo(self, x: np.ndarray) -> list[np.ndarray]:
@@ -385,6 +426,10 @@ class DistributedGrainSolver:
         if not has_ghosts:
             s, res, _, _ = iterate(B, C, ci, cj, tol, self.max_iterations, self.dim,
                                    self.relaxation, plate, Q)  # fmt: skip
+            if comm.size > 1:  # (the same stats on every rank)
+                status = np.empty((comm.size, 2))
+                comm.Allgather(np.array([s, res], np.float64), status)
+                s, res = int(status[:, 0].max()), float(status[:, 1].max())
             return s, 1, res
         self._exchange(B, owned_pos, ghost_pos, before, nv)
         sweeps = exchanges = 0
@@ -446,10 +491,12 @@ class DistributedGrainSolver:
         B[ghost_pos, :nv] = synced
         return change
 
-    def _migrate(self, owner: np.ndarray) -> int:
+    def _migrate(self, owner: np.ndarray, extra: np.ndarray | None = None):
         """Send the owned grains whose centre another rank owns, with the warm-start impulses
-        of the contacts they carry (the lower id's); returns how many left."""
+        of the contacts they carry (the lower id's) and the rows ``extra`` (n, k); returns how
+        many left (and, with ``extra``, its rows in the new order)."""
         comm, st, dim = self.comm, self.state, self.dim
+        width = 0 if extra is None else extra.shape[1]
         owner = np.asarray(owner, np.int64)
         bad = owner.shape != (st.n,) or (st.n and (owner.min() < 0 or owner.max() >= comm.size))
         if comm.allreduce(int(bad)):  # on every rank
@@ -457,12 +504,13 @@ class DistributedGrainSolver:
         if comm.size == 1:
             if self.check:
                 self._check_ids()
-            return 0
+            return 0 if extra is None else (0, extra)
         rank = comm.rank
         omega = st.omega.reshape(st.n, 1 if dim == 2 else 3)
         angle = [st.angle] if dim == 2 else []
         rows = np.column_stack(
             [self.ids, st.x, st.v, omega, *angle, st.r, st.m, st.inertia, st.material, st.fixed]
+            + ([] if extra is None else [extra])
         ).astype(np.float64)
         leave = owner != rank
         blocks = [rows[owner == q] if q != rank else rows[:0] for q in range(comm.size)]
@@ -478,13 +526,14 @@ class DistributedGrainSolver:
         kstay = keyed_owner == rank
         rows = np.concatenate([rows[stay], arrived])
         keyed = np.concatenate([keyed[kstay], karrived])
-        self._set_rows(rows)
+        self._set_rows(rows[:, : rows.shape[1] - width])
         self._key_a = keyed[:, 0].astype(np.int64)
         self._key_b = keyed[:, 1].astype(np.int64)
         self._key_p = np.ascontiguousarray(keyed[:, 2:])
         if self.check:
             self._check_ids()
-        return int(leave.sum())
+        left = int(leave.sum())
+        return left if extra is None else (left, rows[:, rows.shape[1] - width :])
 
     def _set_rows(self, rows: np.ndarray) -> None:
         dim = self.dim

@@ -129,7 +129,7 @@ def _fake_sim(speed: float, alert: float, n: int = 3):
     sim = SimpleNamespace(
         state=state, drag_parameters=DragParameters(), grain_volume=np.full(n, 4e-9),
         scene=SimpleNamespace(gravity=(0.0, -9.81)), comm=MPI.COMM_SELF,
-        grain_solver=SimpleNamespace(alert=alert),
+        grain_solver=SimpleNamespace(alert=alert), distributed=False,
     )  # fmt: skip
     return sim, at
 

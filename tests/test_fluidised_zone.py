@@ -15,7 +15,7 @@ def _sim(x, v, t, t_end=1.0):
     mesh = SimpleNamespace(lower=(0.0, 0.0), upper=(0.06, 0.1))
     scene = SimpleNamespace(mesh=mesh, time=SimpleNamespace(t_end=t_end))
     state = SimpleNamespace(x=x, v=v, r=np.full(len(x), 0.5 * D), n=len(x))
-    return SimpleNamespace(scene=scene, state=state, t=t)
+    return SimpleNamespace(scene=scene, state=state, t=t, distributed=False)
 
 
 def _bed():

@@ -60,7 +60,7 @@ class ContactConvergence(Diagnostic):
 
     def output(self, sim, run) -> None:
         if self.hits:
-            r = float(np.mean(sim.state.r)) if sim.state is not None and sim.state.n else np.nan
+            r = sim.grain_mean(sim.state.r) if sim.state is not None else np.nan
             log.warning(
                 "contacts: Gauss-Seidel stopped at its cap of %d sweeps in %d of %d grain "
                 "steps over t = %.4g-%.4g s; the worst residual, %.3g m/s, is %.3g times the "

@@ -19,7 +19,7 @@ from fluid.validation import check
 
 def bed_surface(sim, quantile: float = 0.95) -> float:
     """The bed's surface: the ``quantile`` of the grains' tops (m)."""
-    tops = sim.state.x[:, 1] + sim.state.r
+    tops = sim.every_grain(sim.state.x[:, 1] + sim.state.r)
     return float(np.quantile(tops, quantile))
 
 

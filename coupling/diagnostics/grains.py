@@ -36,6 +36,16 @@ class GrainDisplacement(Diagnostic):
 
     def start(self, sim, run) -> None:
         self.x0, self.r0 = sim.state.x.copy(), sim.state.r.copy()
+        self._initial_sums(sim)
+        if sim.distributed and (self, "x0") not in sim.carried:  # each start goes with its grain
+            sim.carried += [(self, "x0"), (self, "r0")]
+
+    def _initial_sums(self, sim) -> None:
+        #: the grains at the start and their area pi r^2 summed (m^2; a 3D bed's too)
+        self.initial_grains, self.initial_area = self.r0.size, float(np.sum(np.pi * self.r0**2))
+        if sim.distributed:
+            count, area = sim.grain_sum(np.array([self.initial_grains, self.initial_area]))
+            self.initial_grains, self.initial_area = int(count), float(area)
         self._reset_counts(sim)
 
     def _reset_counts(self, sim) -> None:
@@ -58,6 +68,8 @@ class GrainDisplacement(Diagnostic):
         np.add.at(self.fluidised_count, (cell[:, 0], cell[:, 1]), fluidised.astype(float))
 
     def measures(self, sim) -> dict[str, float]:
+        if sim.distributed:
+            return self._distributed_measures(sim)
         st = sim.state
         start = self.x0 if st.n == self.x0.shape[0] else self.x0[np.isin(self.r0, st.r)]
         disp = np.linalg.norm(st.x - start, axis=1) if st.n else np.zeros(1)
@@ -74,6 +86,26 @@ class GrainDisplacement(Diagnostic):
             "fluidised_above_inlet": int(np.count_nonzero(fluidised & middle)),
             "lifted_grains": int(np.count_nonzero(st.x[:, 1] - start[:, 1] > self.diameter)),
             "grains": int(st.n),
+        }
+
+    def _distributed_measures(self, sim) -> dict[str, float]:
+        """``measures`` over the ranks' own grains (their starts carried with them)."""
+        st = sim.state
+        disp = np.linalg.norm(st.x - self.x0, axis=1)
+        fluidised = np.linalg.norm(st.v, axis=1) > self.fluidised_speed
+        lo, hi = sim.scene.mesh.lower, sim.scene.mesh.upper
+        middle = np.abs(st.x[:, 0] - 0.5 * (lo[0] + hi[0])) < (hi[0] - lo[0]) / 6
+        lifted = st.x[:, 1] - self.x0[:, 1] > self.diameter
+        self._fluidised = fluidised
+        counts = [disp.sum(), fluidised.sum(), (fluidised & middle).sum(), lifted.sum(), st.n]
+        total, fast, above, up, n = sim.grain_sum(np.array(counts, dtype=np.float64))
+        return {
+            "mean_displacement": float(total / n) if n else 0.0,
+            "max_displacement": sim.grain_max(float(disp.max(initial=0.0))),
+            "fluidised_grains": int(fast),
+            "fluidised_above_inlet": int(above),
+            "lifted_grains": int(up),
+            "grains": int(n),
         }
 
     def after_step(self, sim, stats) -> None:
@@ -100,12 +132,18 @@ class GrainDisplacement(Diagnostic):
         side = 2.0 * self.diameter
         if self.grain_count is None:
             self._reset_counts(sim)
-        seen = self.grain_count > 0
-        share = np.zeros_like(self.grain_count)
-        share[seen] = self.fluidised_count[seen] / self.grain_count[seen]
+        grain_count, fluidised_count = self.grain_count, self.fluidised_count
+        if sim.distributed:  # (each rank counted its own grains)
+            grain_count, fluidised_count = sim.grain_sum(np.stack([grain_count, fluidised_count]))
+        seen = grain_count > 0
+        share = np.zeros_like(grain_count)
+        share[seen] = fluidised_count[seen] / grain_count[seen]
         i, j = np.nonzero(share >= 0.5)
         centres = lo + side * (np.c_[i, j] + 0.5)
-        centres = centres[centres[:, 1] < np.max(self.x0[:, 1] + self.r0)]  # in the bed
+        top = float(np.max(self.x0[:, 1] + self.r0, initial=-np.inf))
+        if sim.distributed:
+            top = sim.grain_max(top)
+        centres = centres[centres[:, 1] < top]  # in the bed
         axis = 0.5 * (sim.scene.mesh.lower[0] + sim.scene.mesh.upper[0])
         fit = parabola_fit(centres[:, 0], centres[:, 1], axis, side)
         return {
@@ -129,6 +167,8 @@ class GrainDisplacement(Diagnostic):
     def restore(self, arrays) -> None:
         self.x0 = np.array(arrays["x0"], dtype=np.float64)
         self.r0 = np.array(arrays["r0"], dtype=np.float64)
+        self.initial_grains = self.r0.size  # (checkpoints hold replicated grains)
+        self.initial_area = float(np.sum(np.pi * self.r0**2))
         self.peak = {k: int(v) for k, v in zip(PEAKS, arrays["peak"], strict=True)}
         self.fluidised_count = self.grain_count = None  # none in the checkpoint: from here
         if "grain_count" in arrays and np.size(arrays["grain_count"]):

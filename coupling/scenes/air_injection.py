@@ -431,9 +431,21 @@ def _gather_triangles(fluid):
     return np.concatenate(tris), np.concatenate(gases)
 
 
-def _draw_gas_and_grains(ax, tri, gas, state):
+def _drawn_grains(sim, x=None, r=None):
+    """Every grain's centre and radius (``x``, ``r``: per-grain arrays other than the state's)
+    for a figure: with distributed grains gathered onto rank 0 (three numbers a grain; the
+    snapshot files never gather the bed). Collective."""
+    x = sim.state.x if x is None else x
+    r = sim.state.r if r is None else r
+    if not sim.distributed or sim.comm.size == 1:
+        return x, r
+    xs, rs = sim.comm.gather(x, root=0), sim.comm.gather(r, root=0)
+    return (np.concatenate(xs), np.concatenate(rs)) if sim.comm.rank == 0 else (None, None)
+
+
+def _draw_gas_and_grains(ax, tri, gas, grains):
     """The gas fraction 1 - a as a colour map on the mesh's triangles ``tri`` (n, 3, 2) and the
-    grains of ``state`` as disks at their true size; returns the colour map's image."""
+    grains (centres, radii) as disks at their true size; returns the colour map's image."""
     from matplotlib.collections import EllipseCollection
     from matplotlib.tri import Triangulation
 
@@ -443,8 +455,9 @@ def _draw_gas_and_grains(ax, tri, gas, state):
     )
     image = ax.tripcolor(triangulation, np.clip(gas.ravel(), 0, 1), shading="gouraud",
                          cmap="Blues_r", vmin=0.0, vmax=1.0)  # fmt: skip
+    x, r = grains
     disks = EllipseCollection(
-        2 * state.r, 2 * state.r, np.zeros(state.n), units="xy", offsets=state.x,
+        2 * r, 2 * r, np.zeros(r.size), units="xy", offsets=x,
         offset_transform=ax.transData, facecolors="#d9822b", edgecolors="none", alpha=0.85,
     )  # fmt: skip
     ax.add_collection(disks)
@@ -457,6 +470,7 @@ def snapshot(run, sim, label: str, bed_top: float, name: str = "snapshot") -> No
     dotted; saved through ``run`` as ``<name>_<label>.png``. Collective."""
     case = sim.scene.case
     tri, gas = _gather_triangles(sim.fluid)
+    grains = _drawn_grains(sim)
     if run.comm.rank != 0:
         return
     import matplotlib.pyplot as plt
@@ -464,7 +478,7 @@ def snapshot(run, sim, label: str, bed_top: float, name: str = "snapshot") -> No
     lo, hi = sim.scene.mesh.lower, sim.scene.mesh.upper
     aspect = (hi[1] - lo[1]) / (hi[0] - lo[0])
     fig, ax = plt.subplots(figsize=(4.2, 4.2 * aspect * 0.9 + 0.6))
-    image = _draw_gas_and_grains(ax, tri, gas, sim.state)
+    image = _draw_gas_and_grains(ax, tri, gas, grains)
     ax.axhline(bed_top, color="k", lw=0.5, ls=":")
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
@@ -496,6 +510,9 @@ def surface_figure(run, sim, emission, displacement, bed_top: float) -> None:
     does at the end); saved as ``bed_surface.png``. Collective."""
     tri, gas = _gather_triangles(sim.fluid)
     emitted = emission.summary(sim)  # collective
+    grains = _drawn_grains(sim)
+    start = _drawn_grains(sim, displacement.x0, displacement.r0)
+    column = 4.0 * sim.grain_mean(displacement.r0)
     if run.comm.rank != 0:
         return
     import matplotlib.pyplot as plt
@@ -507,11 +524,10 @@ def surface_figure(run, sim, emission, displacement, bed_top: float) -> None:
     y_hi = min(hi[1], max(bed_top + 0.5 * depth, y_line + 0.1 * depth))
     aspect = (y_hi - y_lo) / (hi[0] - lo[0])
     fig, ax = plt.subplots(figsize=(6.0, 6.0 * aspect + 1.2))
-    image = _draw_gas_and_grains(ax, tri, gas, sim.state)
-    column = 4.0 * float(np.mean(displacement.r0))
-    for x, r, style, label in (
-        (displacement.x0, displacement.r0, ":", "surface at t = 0"),
-        (sim.state.x, sim.state.r, "-", f"surface at t = {sim.t:.3f} s"),
+    image = _draw_gas_and_grains(ax, tri, gas, grains)
+    for (x, r), style, label in (
+        (start, ":", "surface at t = 0"),
+        (grains, "-", f"surface at t = {sim.t:.3f} s"),
     ):
         middles, tops = surface_profile(x, r, lo[0], hi[0], column)
         ax.plot(middles, tops, "k" + style, lw=0.8, label=label)
@@ -604,8 +620,10 @@ def simulate(scene: Scene, run, draw=snapshot) -> dict:
             if run.comm.rank == 0:
                 write_animation(run.out, animation)
     lo, hi = scene.mesh.lower, scene.mesh.upper
-    r0, bed_top = displacement.r0, invaded.bed_top
-    n0 = r0.size
+    bed_top = invaded.bed_top
+    n0, solid0 = displacement.initial_grains, displacement.initial_area
+    finite_grains = sim.grain_sum(int(np.isfinite(sim.state.x).all())) == sim.grain_sum(1)
+    n_final = sim.grain_count
     return {
         "preset": case.preset,
         "flow_rate_L_per_min": case.flow_rate,
@@ -615,15 +633,14 @@ def simulate(scene: Scene, run, draw=snapshot) -> dict:
         "t_end": sim.t,
         "bed_top": bed_top,
         # the disks' area porosity of the initial bed below bed_top
-        "bed_porosity": 1.0 - float(np.sum(np.pi * r0**2)) / ((hi[0] - lo[0]) * (bed_top - lo[1])),
+        "bed_porosity": 1.0 - solid0 / ((hi[0] - lo[0]) * (bed_top - lo[1])),
         **{k: v for k, v in result.items() if k not in ("steps", "t", "failure")},
         "grains_initial": n0,
-        "grains_final": int(sim.state.n),
+        "grains_final": n_final,
         "grains_removed": sim.removed_total,
         "grains_through_walls": sim.removed_through_walls,
-        "grains_conserved": n0 == sim.state.n + sim.removed_total
-        and sim.removed_through_walls == 0,
-        "finite": bool(np.isfinite(sim.fluid.v.x.array).all() and np.isfinite(sim.state.x).all()),
+        "grains_conserved": n0 == n_final + sim.removed_total and sim.removed_through_walls == 0,
+        "finite": bool(np.isfinite(sim.fluid.v.x.array).all() and finite_grains),
         "momentum_defect": sim.diagnostics().get("momentum_defect", float("nan")),
         # mesh adaptation (--set adapt.every=N ...): remeshes and the worst relative change of
         # integral(a phi) across one (after the interface correction)

@@ -172,7 +172,7 @@ def simulate(scene: Scene, run) -> dict:
     sizes = {name: domain.boundary_size(name) for name in forms}
     area = case.width ** (case.dim - 1)
     g = 9.81
-    solid = float(sim.grain_volume.sum())
+    solid = float(sim.grain_sum(sim.grain_volume.sum()))
     weight = (case.grain_density - case.fluid_density) * solid * g / area
     height0 = _bed_height(sim)
     eps = 1 - solid / (area * height0)
@@ -217,7 +217,7 @@ def simulate(scene: Scene, run) -> dict:
         "u_mf_pressure_drop_std": by_drop.knee_std,
         "u_mf_ergun": ergun_u_mf(case, eps),
         "bed_porosity": eps,
-        "grains": int(sim.state.n),
+        "grains": sim.grain_count,
         "grains_removed": sim.removed_total,
     }
 
@@ -237,5 +237,5 @@ def _ramp_rate(scene, t, h=1e-9):
 
 
 def _bed_height(sim) -> float:
-    tops = sim.state.x[:, 1] + sim.state.r
+    tops = sim.every_grain(sim.state.x[:, 1] + sim.state.r)
     return float(np.quantile(tops, 0.95) - sim.scene.mesh.lower[1])

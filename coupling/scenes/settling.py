@@ -191,9 +191,9 @@ def simulate(scene: Scene, run) -> dict:
         y = sim.state.x[:, 1]
         bulk = (y > 0.3 * band) & (y < 0.6 * band)
         return {
-            "velocity": float(-sim.state.v[:, 1].mean()),
-            "bulk": float(-sim.state.v[bulk, 1].mean()) if bulk.any() else np.nan,
-            "slip": float((fluid_at_grains.u[:, 1] - sim.state.v[:, 1]).mean()),
+            "velocity": -sim.grain_mean(sim.state.v[:, 1]),
+            "bulk": -sim.grain_mean(sim.state.v[bulk, 1]),
+            "slip": sim.grain_mean(fluid_at_grains.u[:, 1] - sim.state.v[:, 1]),
         }
 
     series = Series("settling", measure)

@@ -1,24 +1,28 @@
 """The coupled loop's cost with replicated and with distributed grains
 (``coupling.distributed_grains``), on 1 and 2 ranks, in one invocation.
 
-The scene is bench/coupled_step.py's ``depot`` (2,400 disks settling in a 0.4 x 0.6 m box of
-water, about 750 mesh nodes: the grains' share of the step is the larger), which the ranks'
-partition cuts through the bed. Each rank count runs in its own ``mpiexec`` (the venv's),
+The scene is bench/coupled_step.py's ``depot`` (2,400 disks of 5 mm settling in water, mesh
+size 2 cm: the grains' share of the step is the larger) in a box turned on its side, 0.6 m wide
+and 0.4 m high, the disks over its top 10 cm: the ranks' partition cuts the box, and the bed,
+vertically (in the depot's own 0.4 x 0.6 m box the cut is horizontal and one rank holds every
+grain). Each rank count runs in its own ``mpiexec`` (the venv's),
 replicated then distributed, with ``--warmup`` untimed steps before ``--steps`` timed ones; the
 figures are the slowest rank's milliseconds a step by timer (contacts, coupling, fluid), the
 grains each rank holds, its largest resident memory and the bytes of its grain arrays.
 
-    python bench/coupled_distributed.py [--steps N] [--warmup W] [--ranks 1,2] [--quick]
-                                        [--out FILE.json]
+    python bench/coupled_distributed.py [--steps N] [--warmup W] [--ranks 1,2] [--rounds R]
+                                        [--quick] [--out FILE.json]
 
-The machine's load before each run is recorded: on 2 cores a load above 1 makes the 2-rank
-figures meaningless.
+The rank counts alternate over ``--rounds`` rounds, each run after ``--pause`` seconds idle,
+and the ratios are of the medians. The machine's load before each run is recorded: on 2 cores
+a load above 1 makes the 2-rank figures meaningless.
 """
 
 import argparse
 import json
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import time
@@ -44,15 +48,33 @@ def grain_bytes(sim) -> int:
     return int(sum(a.nbytes for a in arrays if a is not None))
 
 
-def measure(distributed: bool, steps: int, warmup: int) -> dict:
-    """One run of the depot on the ranks of COMM_WORLD. Collective."""
+def wide_depot(distributed: bool, radius_scale: float = 1.0):
+    """The depot's scene and grains in a 0.6 x 0.4 m box (module text); ``radius_scale``
+    scales the disks' radius (0.5: four times as many)."""
+    import numpy as np
     from coupled_step import depot
 
+    from grains.state import GrainState
+
+    scene, state = depot(False)
+    density = float(state.m[0] / (np.pi * state.r[0] ** 2))  # (2D: m per unit area)
+    width, height, r = 0.6, 0.4, radius_scale * float(state.r[0])
+    origin = (-width / 2, -height / 2)
+    mesh = replace(scene.mesh, size=(width, height), origin=origin)
+    x = np.arange(r - 1e-8, width - r + 1e-8, 2 * r) + origin[0]
+    y = np.arange(-r, -0.1, -2 * r) - origin[1]
+    X, Y = np.meshgrid(x, y)
+    state = GrainState.from_radii(np.c_[X.ravel(), Y.ravel()], r, density)
+    coupling = replace(scene.coupling, distributed_grains=distributed)
+    return replace(scene, mesh=mesh, coupling=coupling), state
+
+
+def measure(distributed: bool, steps: int, warmup: int) -> dict:
+    """One run of the wide depot on the ranks of COMM_WORLD. Collective."""
     from coupling.coupled import CoupledSimulation
 
     comm = MPI.COMM_WORLD
-    scene, state = depot(False)
-    scene = replace(scene, coupling=replace(scene.coupling, distributed_grains=distributed))
+    scene, state = wide_depot(distributed)
     sim = CoupledSimulation(scene, comm, grains=state).initialise()
     for _ in range(warmup):
         sim.step()
@@ -90,6 +112,8 @@ def main(argv=None) -> None:
     p.add_argument("--steps", type=int, default=40)
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--ranks", default="1,2")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--pause", type=float, default=30.0, help="s of idle before each run")
     p.add_argument("--quick", action="store_true", help="5 steps after 2")
     p.add_argument("--out", default=None)
     p.add_argument("--inside", default=None, help=argparse.SUPPRESS)
@@ -100,34 +124,43 @@ def main(argv=None) -> None:
         return
     mpiexec = Path(sys.executable).parent / "mpiexec"
     record = run_header("coupled_distributed", args.quick)
-    record |= {"scene": "depot (bench/coupled_step.py)", "steps": steps, "warmup": warmup}
+    record |= {"scene": "depot (bench/coupled_step.py) in a 0.6 x 0.4 m box", "steps": steps}
+    record["warmup"] = warmup
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PMI", "MPI", "HYDRA"))}
     env |= {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
     results = []
-    for ranks in (int(n) for n in args.ranks.split(",")):
-        load = os.getloadavg()[0]
-        inside = HERE / "results" / "quick" / f".coupled_distributed_{ranks}.json"
-        inside.parent.mkdir(parents=True, exist_ok=True)
-        command = [str(mpiexec), "-n", str(ranks), sys.executable, __file__, "--inside",
-                   str(inside), "--steps", str(steps), "--warmup", str(warmup)]  # fmt: skip
-        subprocess.run(command, check=True, env=env, cwd=HERE.parent)
-        run = json.loads(inside.read_text())
-        inside.unlink()
-        results.append(run | {"load_before": load})
-        for r in run["runs"]:
-            print(ranks, "distributed" if r["distributed"] else "replicated", r["ms_per_step"])
+    counts = [int(n) for n in args.ranks.split(",")]
+    for _ in range(1 if args.quick else args.rounds):
+        for ranks in counts:
+            time.sleep(0.0 if args.quick else args.pause)  # (the load average lags the runs)
+            load = os.getloadavg()[0]
+            inside = HERE / "results" / "quick" / f".coupled_distributed_{ranks}.json"
+            inside.parent.mkdir(parents=True, exist_ok=True)
+            command = [str(mpiexec), "-n", str(ranks), sys.executable, __file__, "--inside",
+                       str(inside), "--steps", str(steps), "--warmup", str(warmup)]  # fmt: skip
+            subprocess.run(command, check=True, env=env, cwd=HERE.parent)
+            run = json.loads(inside.read_text())
+            inside.unlink()
+            results.append(run | {"load_before": load})
+            for r in run["runs"]:
+                mode = "distributed" if r["distributed"] else "replicated"
+                print(ranks, mode, {k: round(v, 2) for k, v in r["ms_per_step"].items()})
     record["results"] = results
-    base = next((r for r in results if r["ranks"] == 1), None)
-    if base is not None:
-        ratio = {}
-        for r in results:
-            for run in r["runs"]:
-                key = f"{r['ranks']}_{'distributed' if run['distributed'] else 'replicated'}"
-                ratio[key] = {
-                    k: run["ms_per_step"][k] / base["runs"][0]["ms_per_step"][k]
-                    for k in ("grains_and_coupling", "contacts", "coupling", "fluid", "total")
-                }
-        record["ratio_to_1_rank_replicated"] = ratio
+    medians = {}
+    for ranks in counts:
+        for index, mode in enumerate(("replicated", "distributed")):
+            runs = [r["runs"][index]["ms_per_step"] for r in results if r["ranks"] == ranks]
+            keys = runs[0].keys()
+            medians[f"{ranks}_{mode}"] = {k: statistics.median(x[k] for x in runs) for k in keys}
+    record["median_ms_per_step"] = medians
+    if "1_replicated" in medians:
+        base = medians["1_replicated"]
+        record["ratio_to_1_rank_replicated"] = {
+            key: {k: value[k] / base[k] for k in value} for key, value in medians.items()
+        }
+    if "1_distributed" in medians and "2_distributed" in medians:
+        one, two = medians["1_distributed"], medians["2_distributed"]
+        record["distributed_2_over_1_rank"] = {k: two[k] / one[k] for k in one}
     write_results("coupled_distributed.json", record, args.quick, args.out)
 
 

@@ -258,9 +258,12 @@ def distribute_grains(sim) -> None:
     state = GrainState(
         **{k: None if getattr(st, k) is None else getattr(st, k)[mine].copy() for k in GRAIN_FIELDS}
     )
+    # no global normal correction: in a settling bed of 2,400 or 9,600 disks cut by 2 ranks its
+    # Python-level conjugate gradients (about 40 exchanges a sub-step) cost 2.5-4 times the
+    # blocks' own extra exchanges (docs/parallel.md, "Cost of the coupled step")
     sim.grain_solver = DistributedGrainSolver(
         sim.comm, state, np.flatnonzero(mine), sim.scene.grains, sim.walls,
-        sim.scene.gravity, owner_of=sim.locator.owners,
+        sim.scene.gravity, owner_of=sim.locator.owners, correction_iterations=0,
     )  # fmt: skip
     sim.state, sim.grain_ids = sim.grain_solver.state, sim.grain_solver.ids
 

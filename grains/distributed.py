@@ -337,6 +337,8 @@ class DistributedGrainSolver:
     def _halo(self, x: np.ndarray) -> list[np.ndarray]:
         """Rows of the owned grains that each rank keeps as ghosts."""
         comm, dim = self.comm, self.dim
+        if comm.size == 1:
+            return [np.zeros(0, np.int64)]
         lo = np.min(comm.allgather(x.min(axis=0) if x.shape[0] else np.full(dim, np.inf)), 0)
         cubes = cube_keys(x, lo - self.halo, self.halo)
         occupied = comm.allgather(np.unique(linear_keys(cubes)))

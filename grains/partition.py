@@ -54,16 +54,19 @@ def ghost_rows(
     offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
     if dim == 2:
         offsets = offsets[offsets[:, 2] == 0]
-    near = [linear_keys(cubes + o) for o in offsets]
+    # the test is made once per occupied cube (tens of grains share one), then spread to rows;
+    # linear_keys is linear: the key of cube c + o is key(c) + key(o)
+    own, grain_cube = np.unique(linear_keys(cubes), return_inverse=True)
+    near = [own + linear_keys(o[None, :])[0] for o in offsets]
     rows = []
     for q, keys in enumerate(occupied):
         if q == rank or keys.size == 0 or cubes.shape[0] == 0:
             rows.append(np.zeros(0, np.int64))
             continue
-        hit = np.zeros(cubes.shape[0], bool)
+        hit = np.zeros(own.shape[0], bool)
         for k in near:
             hit |= np.isin(k, keys)
-        rows.append(np.flatnonzero(hit))
+        rows.append(np.flatnonzero(hit[grain_cube]))
     return rows
 
 

@@ -26,7 +26,7 @@ def _relative(a, b) -> float:
 def check_suspension(replicated, distributed, ranks):
     # 800 disks settling over 40 steps: the grains' mean velocity, energy and the forces each
     # side received follow the replicated run's to the contact solves' tolerance (measured
-    # 3e-9 on 1 rank, 7e-7 on 2; the contacts across ranks stop at the tolerance)
+    # 1e-8 on 1 rank, 7e-7 on 2, 4e-7 on 3: the contacts across ranks stop at the tolerance)
     for key in ("mean_vy", "kinetic_energy", "fluid_force", "grain_force"):
         assert _relative(replicated[key], distributed[key]) < 1e-5, key
     # the momentum exchange stays exact (measured 3e-15) ...
@@ -44,12 +44,12 @@ def check_suspension(replicated, distributed, ranks):
 def check_bed(replicated, distributed, ranks):
     # A dense bed whose contact solves part by round-off: the two runs are two realisations of
     # the same ramp (as are the replicated runs on 1 and 2 ranks: u_mf 0.35 % apart). Measured
-    # on 1, 2 and 3 ranks: u_mf 0.6, 0.85 and 1.5 % apart (0.4, 0.6 and 1.1 of its standard
-    # error), the carried share's plateau 0.54, 0.38 and 0.9 %, at the end 0.58, 0.09 and
-    # 0.75 %, the highest pressure drop 1.0, 0.4 and 1.0 %. Over seeds 1-5 on 2 ranks u_mf is
-    # within 0.35 % but for seed 4 (-4.7 %, 2.1 standard errors), where the distributed solver
-    # on 1 rank is as far from GrainSolver: a realisation of the solver, not of the ranks
-    # (docs/parallel.md).
+    # on 1, 2 and 3 ranks: u_mf 0.6, 1.5 and 0.47 % apart (0.4, 1.0 and 0.3 of its standard
+    # error), the carried share's plateau 0.54, 0.45 and 1.3 %, at the end 0.58, 0.02 and
+    # 0.83 %, the highest pressure drop 1.0, 0.65 and 1.85 %. Over seeds 1-5 on 2 ranks (with
+    # the global normal correction) u_mf was within 0.35 % but for seed 4 (-4.7 %, 2.1
+    # standard errors), where the distributed solver on 1 rank is as far from GrainSolver: a
+    # realisation of the solver, not of the ranks (docs/parallel.md).
     assert distributed["grains"] == replicated["grains"]
     assert distributed["grains_removed"] == replicated["grains_removed"] == 0
     assert distributed["bed_porosity"] == pytest.approx(replicated["bed_porosity"], rel=1e-12)

@@ -2,14 +2,9 @@
 scene with replicated grains, on the ranks of the run (1, or 2 in the suite's MPI half) and, in
 a subprocess, on 3. Scenes: coupling.distributed_checks."""
 
-import json
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+import three_ranks
 
 from coupling import distributed_checks as checks
 from coupling.cli import make_scene
@@ -75,14 +70,7 @@ def test_a_fluidised_bed_gives_the_same_summary_with_distributed_grains(comm, mp
 
 
 def run_on_three_ranks(tmp_path, *names):
-    mpiexec = Path(sys.executable).parent / "mpiexec"
-    if not mpiexec.exists():
-        pytest.skip("no mpiexec")
-    out = tmp_path / "three.json"
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PMI", "MPI", "HYDRA"))}
-    command = [str(mpiexec), "-n", "3", sys.executable, "-m", "coupling.distributed_checks"]
-    subprocess.run([*command, str(out), *names], check=True, env=env, timeout=1800)
-    res = json.loads(out.read_text())
+    res = three_ranks.run_on_three_ranks("coupling.distributed_checks", tmp_path, *names)
     assert res["ranks"] == 3
     return res
 

@@ -1,14 +1,13 @@
 """Grains distributed over ranks (grains.distributed): on the ranks of the run (1, or 2 in the
 suite's MPI half) and, in a subprocess, on 3. Scenes: grains.distributed_scenes."""
 
-import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+import three_ranks
 from mpi4py import MPI
 
 from grains import GaussSeidelConfig, GrainsConfig, GrainState, PlatesConfig
@@ -69,14 +68,7 @@ def test_a_deposit_over_ranks_packs_like_the_serial_solver(comm):
 
 
 def run_on_three_ranks(tmp_path, *names):
-    mpiexec = Path(sys.executable).parent / "mpiexec"
-    if not mpiexec.exists():
-        pytest.skip("no mpiexec")
-    out = tmp_path / "three.json"
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PMI", "MPI", "HYDRA"))}
-    command = [str(mpiexec), "-n", "3", sys.executable, "-m", "grains.distributed_scenes"]
-    subprocess.run([*command, str(out), *names], check=True, env=env, timeout=1800)
-    res = json.loads(out.read_text())
+    res = three_ranks.run_on_three_ranks("grains.distributed_scenes", tmp_path, *names)
     assert all(r["ranks"] == 3 for r in res.values())
     return res
 

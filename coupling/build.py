@@ -244,9 +244,7 @@ def distribute_grains(sim) -> None:
     """Keep on each rank the grains of its owned cells (the lowest rank's where a centre lies
     on a boundary between ranks), under a ``grains.DistributedGrainSolver`` whose grains
     migrate with the mesh's owners (``GrainLocator.owners``). Collective."""
-    from coupling.persistence import GRAIN_FIELDS
     from grains.distributed import DistributedGrainSolver
-    from grains.state import GrainState
 
     st = sim.state
     mine, outside = sim.locator.split(st.x)
@@ -255,9 +253,7 @@ def distribute_grains(sim) -> None:
             f"grains: {outside.size} grain(s) outside the mesh at the start (first: "
             f"{int(outside[0])} at {st.x[outside[0]]})"
         )
-    state = GrainState(
-        **{k: None if getattr(st, k) is None else getattr(st, k)[mine].copy() for k in GRAIN_FIELDS}
-    )
+    state = st.select(mine)
     # no global normal correction: in a settling bed of 2,400 or 9,600 disks cut by 2 ranks its
     # Python-level conjugate gradients (about 40 exchanges a sub-step) cost 2.5-4 times the
     # blocks' own extra exchanges (docs/parallel.md, "Cost of the coupled step")

@@ -14,9 +14,10 @@ import logging
 
 import numpy as np
 
+from grains.state import FIELDS as GRAIN_FIELDS  # (the checkpoint's grain arrays)
+
 log = logging.getLogger("sparge")
 
-GRAIN_FIELDS = ("x", "v", "omega", "r", "m", "inertia", "material", "fixed", "angle")
 WALL_FIELDS = ("facets", "planes", "velocity", "material", "tag")
 
 

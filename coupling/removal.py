@@ -8,7 +8,6 @@ import numpy as np
 
 from coupling.build import beyond_open_side, outside_error
 from coupling.events import GrainsLeftMesh
-from coupling.persistence import GRAIN_FIELDS
 
 log = logging.getLogger("sparge")
 
@@ -99,12 +98,8 @@ def keep_grains(sim, keep: np.ndarray) -> None:
     anew, the plate impulses kept), volumes, debts (the others' counted as lost), drag
     response, undisturbed-velocity record."""
     from grains.solver import GrainSolver
-    from grains.state import GrainState
 
-    st = sim.state
-    sim.state = GrainState(
-        **{k: None if getattr(st, k) is None else getattr(st, k)[keep].copy() for k in GRAIN_FIELDS}
-    )
+    sim.state = sim.state.select(keep)
     plates = sim.grain_solver.plate_impulse
     sim.grain_solver = GrainSolver(
         sim.state, sim.scene.grains, sim.walls, gravity=sim.scene.gravity

@@ -324,11 +324,7 @@ class DistributedGrainSolver:
             self._key_a, self._key_b = self._key_a[kept], self._key_b[kept]
             self._key_p = np.ascontiguousarray(self._key_p[kept])
             self.ids = self.ids[keep]
-            self.state = GrainState(
-                x=st.x[keep], v=st.v[keep], omega=st.omega[keep], r=st.r[keep], m=st.m[keep],
-                inertia=st.inertia[keep], material=st.material[keep], fixed=st.fixed[keep],
-                angle=None if st.angle is None else st.angle[keep],
-            )  # fmt: skip
+            self.state = st.select(keep)
         dropped = int(self.comm.allreduce(int((~keep).sum())))
         self.total -= dropped
         return dropped

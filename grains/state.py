@@ -4,6 +4,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: the per-grain arrays of a state, in its constructor's order
+FIELDS = ("x", "v", "omega", "r", "m", "inertia", "material", "fixed", "angle")
+
 
 @dataclass(eq=False)
 class GrainState:
@@ -124,8 +127,11 @@ class GrainState:
     def copy(self) -> "GrainState":
         """A deep copy."""
         return GrainState(
-            **{
-                k: (None if getattr(self, k) is None else getattr(self, k).copy())
-                for k in ("x", "v", "omega", "r", "m", "inertia", "material", "fixed", "angle")
-            }
+            **{k: (None if getattr(self, k) is None else getattr(self, k).copy()) for k in FIELDS}
+        )
+
+    def select(self, rows) -> "GrainState":
+        """The grains of ``rows`` (a boolean mask (n,) or indices), copied."""
+        return GrainState(
+            **{k: (None if getattr(self, k) is None else getattr(self, k)[rows]) for k in FIELDS}
         )

@@ -77,8 +77,8 @@ class CouplingConfig:
         distributed_grains: each rank holds only the grains whose centre lies in its owned
             cells, with ghosts for the contacts (``grains.DistributedGrainSolver``); porosity,
             drag and the exchange are computed for its own grains (docs/parallel.md). False:
-            every rank holds every grain. Not yet with ``undisturbed_velocity``, plate friction,
-            remeshing or checkpoints.
+            every rank holds every grain. Not yet with plate friction, remeshing or
+            checkpoints.
     """
 
     drag_law: DragLaw = "di_felice"

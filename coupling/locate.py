@@ -255,6 +255,7 @@ class GrainLocator:
         self._build_grid(vertices, bins_per_cell)
         self._previous = np.empty(0, np.int32)
         self.walk_hits = 0  # how many points the last locate found by walking
+        self.owner_cells = np.empty(0, np.int32)  # the last owners call's own cells (-1: none)
 
     def _build_grid(self, vertices: np.ndarray, bins_per_cell: float) -> None:
         tdim = self.tdim
@@ -300,13 +301,14 @@ class GrainLocator:
         )  # fmt: skip
         return cells, weights
 
-    def locate(self, points: np.ndarray) -> GrainLocation:
+    def locate(self, points: np.ndarray, start: np.ndarray | None = None) -> GrainLocation:
         """Locate the grain centres ``points`` (n, gdim) in m, the same on every rank. Collective
         (with distributed grains: this rank's grains in its owned cells, not collective).
 
-        Walks from the previous call's cells when the number of grains is unchanged.
+        Walks from ``start`` (n,) cells where given (-1: use the grid), else from the previous
+        call's cells when the number of grains is unchanged.
         """
-        cells, weights = self.locate_local(points, self._previous)
+        cells, weights = self.locate_local(points, self._previous if start is None else start)
         self._previous = cells.copy()
         if not self.replicated:
             outside = np.flatnonzero(cells < 0)
@@ -336,11 +338,13 @@ class GrainLocator:
         """The rank whose owned cells hold each of this rank's ``points`` (n, gdim) in m (-1:
         none, the point left the mesh): this rank where its own cells hold the point, else the
         lowest rank that finds it among the points that left their rank (gathered on every
-        rank: a few per step). Collective; distributed grains only."""
+        rank: a few per step). Keeps this rank's cells of the points as ``owner_cells``, to walk
+        from after the migration. Collective; distributed grains only."""
         if self.replicated:
             raise ValueError("owners: only for distributed grains (GrainLocator(replicated=False))")
         comm = self.comm
         cells, _ = self.locate_local(points, self._previous)
+        self.owner_cells = cells
         owner = np.where(cells >= 0, comm.rank, -1).astype(np.int64)
         if comm.size == 1:
             return owner

@@ -40,6 +40,7 @@ def migrate(sim, t: float) -> int:
 
     solver, comm, st = sim.grain_solver, sim.comm, sim.state
     owner = sim.locator.owners(st.x)
+    cells = np.where(owner == comm.rank, sim.locator.owner_cells, -1)
     out = owner < 0
     removed = int(comm.allreduce(int(out.sum())))
     if removed:
@@ -55,19 +56,20 @@ def migrate(sim, t: float) -> int:
             sim.self_disturbance.keep(keep)
         for holder, name in sim.carried:
             setattr(holder, name, getattr(holder, name)[keep])
-        owner = owner[keep]
+        owner, cells = owner[keep], cells[keep]
         _count_removed(sim, removed, through_walls, t)
     rows = _per_grain_rows(sim)
-    left, carried = solver.migrate(owner, [getattr(holder, name) for holder, name in rows])
+    arrays = [cells] + [getattr(holder, name) for holder, name in rows]
+    left, carried = solver.migrate(owner, arrays)
     sim.migrated_total += int(comm.allreduce(left))
-    for (holder, name), value in zip(rows, carried, strict=True):
+    for (holder, name), value in zip(rows, carried[1:], strict=True):
         shape = getattr(holder, name).shape[1:]
         setattr(holder, name, np.ascontiguousarray(value.reshape(value.shape[0], *shape)))
     sim.state, sim.grain_ids = solver.state, solver.ids
     sim.grain_volume = grain_volume(sim.state.r, sim.dim)
-    sim.location = sim.locator.locate(sim.state.x)
+    sim.location = sim.locator.locate(sim.state.x, start=carried[0][:, 0].astype(np.int32))
     lost = int(comm.allreduce(sim.location.outside.size))
-    if lost:  # (owners and locate use the same search)
+    if lost:  # (owners and locate use the same search; arrivals walk from the grid)
         raise RuntimeError(f"grains: {lost} migrated grain(s) not found in their new rank's cells")
     return removed
 

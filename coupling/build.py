@@ -229,8 +229,6 @@ def check_distributed(sim) -> None:
     scene, problems = sim.scene, []
     if sim.adapt is not None:
         problems.append("adapt: must be absent (no remeshing)")
-    if scene.output.checkpoint_every:
-        problems.append("output.checkpoint_every: must be 0 (no checkpoints)")
     if scene.grains.plates.active:
         problems.append("grains.plates.friction: must be 0")
     if problems:
@@ -240,25 +238,40 @@ def check_distributed(sim) -> None:
         )
 
 
-def distribute_grains(sim) -> None:
+def distribute_grains(sim, ids=None, rank_counts=None) -> None:
     """Keep on each rank the grains of its owned cells (the lowest rank's where a centre lies
     on a boundary between ranks), under a ``grains.DistributedGrainSolver`` whose grains
-    migrate with the mesh's owners (``GrainLocator.owners``). Collective."""
+    migrate with the mesh's owners (``GrainLocator.owners``). Collective.
+
+    Args:
+        ids: the grains' global ids (default: their positions in ``sim.state``).
+        rank_counts: how many of the grains, in order, each rank held (a checkpoint's): on as
+            many ranks, each takes its own block back where its cells hold all of it.
+    """
     from grains.distributed import DistributedGrainSolver
 
-    st = sim.state
-    mine, outside = sim.locator.split(st.x)
-    if outside.size:
-        raise ValueError(
-            f"grains: {outside.size} grain(s) outside the mesh at the start (first: "
-            f"{int(outside[0])} at {st.x[outside[0]]})"
-        )
-    state = st.select(mine)
+    st, comm = sim.state, sim.comm
+    mine = None
+    if rank_counts is not None and len(rank_counts) == comm.size:
+        start = sum(rank_counts[: comm.rank])
+        mine = np.zeros(st.n, bool)
+        mine[start : start + rank_counts[comm.rank]] = True
+        cells, _ = sim.locator.locate_local(st.x[mine])
+        if comm.allreduce(int(np.count_nonzero(cells < 0))):
+            mine = None
+    if mine is None:
+        mine, outside = sim.locator.split(st.x)
+        if outside.size:
+            raise ValueError(
+                f"grains: {outside.size} grain(s) outside the mesh at the start (first: "
+                f"{int(outside[0])} at {st.x[outside[0]]})"
+            )
+    state, ids = st.select(mine), np.flatnonzero(mine) if ids is None else ids[mine]
     # no global normal correction: in a settling bed of 2,400 or 9,600 disks cut by 2 ranks its
     # Python-level conjugate gradients (about 40 exchanges a sub-step) cost 2.5-4 times the
     # blocks' own extra exchanges (docs/parallel.md, "Cost of the coupled step")
     sim.grain_solver = DistributedGrainSolver(
-        sim.comm, state, np.flatnonzero(mine), sim.scene.grains, sim.walls,
+        comm, state, ids, sim.scene.grains, sim.walls,
         sim.scene.gravity, owner_of=sim.locator.owners, correction_iterations=0,
     )  # fmt: skip
     sim.state, sim.grain_ids = sim.grain_solver.state, sim.grain_solver.ids

@@ -12,6 +12,9 @@ Layout (h5py, serial build: only rank 0 touches the file; everything is gathered
 - ``/functions/NAME`` (n_nodes, block size): nodal values of each P1 field at the same nodes.
 - ``/arrays/NAME``: arrays that are the same on every rank (grain state, warm-start impulses,
   contact lists...), written from rank 0 (ranks are checked to agree).
+- ``/arrays/NAME`` for the ``rows`` of arrays split over the ranks (distributed grains): each
+  rank's rows, in rank order, written by each rank in turn (never gathered on one rank); their
+  per-rank counts are the dataset's attribute ``rank_counts``.
 - root attribute ``metadata``: JSON (time, step counters, the random generator's state...).
 
 The values are keyed by node, not by dof or rank, so a checkpoint written on N ranks is read on
@@ -154,6 +157,43 @@ def _tmp_path(path: Path) -> Path:
     return path.with_name(path.name + ".tmp")
 
 
+def row_layout(comm: MPI.Comm, rows: Mapping[str, np.ndarray]) -> dict[str, tuple]:
+    """For this rank's ``rows`` of arrays split over the ranks: name -> (per-rank counts, the
+    shape of one row, dtype), checked to agree between ranks. Collective."""
+    mine = {name: (a.shape[1:], a.dtype.str) for name, a in rows.items()}
+    every = comm.allgather(mine)
+    counts = comm.allgather({name: a.shape[0] for name, a in rows.items()})
+    if any(e != every[0] for e in every):
+        raise ValueError("rows: must have the same names, row shapes and types on every rank")
+    return {
+        name: ([c[name] for c in counts], shape, np.dtype(dtype))
+        for name, (shape, dtype) in every[0].items()
+    }
+
+
+def write_rows_in_turn(comm: MPI.Comm, path: Path, group: str, rows, layout) -> None:
+    """Each rank in turn writes its ``rows`` into the datasets ``group/NAME`` of the existing
+    HDF5 file ``path`` (made at full size, ``row_layout``'s ``layout``), at its offset in rank
+    order. An error on one rank is raised on every rank. Collective."""
+    error = None
+    for turn in range(comm.size):
+        comm.Barrier()
+        if turn != comm.rank or error is not None:
+            continue
+        try:
+            with h5py.File(path, "r+") as h5:
+                for name, array in rows.items():
+                    counts = layout[name][0]
+                    start = sum(counts[: comm.rank])
+                    if counts[comm.rank]:
+                        h5[group][name][start : start + counts[comm.rank]] = array
+        except OSError as exc:
+            error = str(exc)
+    errors = [e for e in comm.allgather(error) if e is not None]
+    if errors:
+        raise OSError(f"{path}: {errors[0]}")
+
+
 def write_checkpoint(
     path: str | Path,
     *,
@@ -162,6 +202,7 @@ def write_checkpoint(
     metadata: Mapping[str, Any] | None = None,
     domain: Domain | None = None,
     comm: MPI.Comm | None = None,
+    rows: Mapping[str, np.ndarray] | None = None,
 ) -> Path:
     """Write a checkpoint atomically to ``path``. Collective.
 
@@ -173,6 +214,8 @@ def write_checkpoint(
         metadata: JSON-serialisable values (time, steps, ``rng.bit_generator.state``...).
         domain: the Domain of that mesh, to store its named boundaries (for ``read_domain``).
         comm: the mesh's communicator (default: the mesh's; needed without a mesh).
+        rows: this rank's rows of arrays split over the ranks, by name (other names than
+            ``arrays``'); read back as arrays of every rank's rows, in rank order.
 
     Returns:
         ``path`` as a Path.
@@ -185,6 +228,10 @@ def write_checkpoint(
     for name, array in arrays.items():
         arrays[name] = np.asarray(array)
         _check_replicated(comm, name, arrays[name])
+    rows = {name: np.ascontiguousarray(a) for name, a in (rows or {}).items()}
+    if set(rows) & set(arrays):
+        raise ValueError(f"rows: names also in arrays ({sorted(set(rows) & set(arrays))})")
+    layout = row_layout(comm, rows)
     parts, gathered = None, {}
     if mesh is not None:
         num_nodes = mesh.geometry.index_map().size_local
@@ -195,8 +242,9 @@ def write_checkpoint(
         values = f.x.array.reshape(-1, bs)[node_dofs[:num_nodes]]
         gathered[name] = comm.gather(values, root=ROOT)
 
+    tmp = _tmp_path(path)
+
     def write() -> None:
-        tmp = _tmp_path(path)
         with h5py.File(tmp, "w") as h5:
             h5.attrs["format"], h5.attrs["version"] = FORMAT, VERSION
             h5.attrs["metadata"] = metadata_text
@@ -217,11 +265,19 @@ def write_checkpoint(
             stored = h5.create_group("arrays")
             for name, array in arrays.items():
                 stored.create_dataset(name, data=array)
+            for name, (counts, shape, dtype) in layout.items():
+                dataset = stored.create_dataset(name, shape=(sum(counts), *shape), dtype=dtype)
+                dataset.attrs["rank_counts"] = counts
+
+    def finish() -> None:
         _fsync(tmp)
         os.replace(tmp, path)
         _fsync(path.parent, directory=True)
 
     _on_root(comm, write)
+    if rows:
+        write_rows_in_turn(comm, tmp, "arrays", rows, layout)
+    _on_root(comm, finish)
     return path
 
 

@@ -100,6 +100,7 @@ class CoupledSimulation:
         self.sampling = sampling or CentreSampling()
         self.timer = Timers()
         self._initial_grains, self._initial_walls = grains, walls
+        self._initial_ownership = (None, None)  # (ids, rank counts) of restored grains
         self.domain = self.fluid = self.grain_solver = self.locator = self.porosity = None
         self.state = self.walls = self.exchange = self.drag_fields = None
         self.self_disturbance = None  # coupling.self_disturbance.SelfDisturbance, if asked for
@@ -179,7 +180,7 @@ class CoupledSimulation:
         self.locator = GrainLocator(self.domain.mesh, replicated=not self.distributed)
         build.check_scales(self.domain.mesh, self.comm, self.state)
         if self.distributed and self.grain_ids is None:
-            build.distribute_grains(self)
+            build.distribute_grains(self, *self._initial_ownership)
 
     def _build_porosity(self):
         from coupling.porosity import grain_volume
@@ -216,9 +217,12 @@ class CoupledSimulation:
                 self.state.n, previous=self.self_disturbance,
             )  # fmt: skip
 
-    def set_initial_grains(self, state, walls) -> None:
-        """The grains and walls ``initialise`` will build on (a restore before it)."""
+    def set_initial_grains(self, state, walls, ids=None, rank_counts=None) -> None:
+        """The grains and walls ``initialise`` will build on (a restore before it); with
+        distributed grains, their global ids and how many each rank held, in order (a
+        checkpoint's: ``build.distribute_grains``)."""
         self._initial_grains, self._initial_walls = state, walls
+        self._initial_ownership = (ids, rank_counts)
 
     def build_on_mesh(self) -> None:
         """Rebuild the locator and the coupling's mesh objects on a new fluid mesh."""
@@ -487,8 +491,6 @@ class CoupledSimulation:
         whole. Collective; returns the Path."""
         if not self.initialised:
             self.initialise()
-        if self.distributed:
-            raise ValueError("coupling.distributed_grains: checkpoints need replicated grains")
         return persistence.write(self, path, extra)
 
     def restore(self, path) -> "CoupledSimulation":
@@ -501,8 +503,7 @@ class CoupledSimulation:
             ValueError: not a checkpoint, of another mesh, or of a scene with other parts.
         """
         remeshing.check_adapt(self.adapt, self.scene, self._initial_grains)
-        if self.distributed:
-            raise ValueError("coupling.distributed_grains: restarts need replicated grains")
+        build.check_distributed(self)
         remeshing.restore_mesh(self, path)
         persistence.restore(self, path)
         return self

@@ -3,7 +3,8 @@
 (tests/test_coupling_distributed_grains.py).
 
 ``mpiexec -n 3 python -m coupling.distributed_checks OUT.json [names]`` runs the named checks
-(default: all) both ways and writes their results, rank 0, as JSON.
+(default: all) both ways and writes their results, rank 0, as JSON; ``OUT.json restart ...``
+goes on from a checkpoint of the distributed suspension (``main``).
 """
 
 import json
@@ -27,12 +28,17 @@ def _switch(distributed: bool) -> str:
     return f"coupling.distributed_grains={'true' if distributed else 'false'}"
 
 
-def suspension(comm, distributed: bool, steps: int = 40) -> dict:
-    """The suspension (``SUSPENSION``) over ``steps`` fluid steps: per step the grains' mean
+def suspension(
+    comm, distributed: bool, steps: int = 40, restart=None, checkpoint=None, checkpoint_at=0,
+    initialise_first=False,
+) -> dict:  # fmt: skip
+    """The suspension (``SUSPENSION``) up to step ``steps``: per step the grains' mean
     vertical velocity (m/s), kinetic energy (J/m), the forces the fluid and the grains received
     (N/m, vertical) and the momentum ledger's defect; at the end the solid volume the porosity
     holds against the grains' (m^2), whether every id is held once, the fewest grains a rank
-    holds and how many grains changed rank. Collective."""
+    holds and how many grains changed rank. ``restart``: go on from that checkpoint (its rows
+    from the step after it), restored into a fresh simulation or, ``initialise_first``, an
+    initialised one; ``checkpoint``: write one there after step ``checkpoint_at``. Collective."""
     from coupling.cli import make_scene
     from coupling.coupled import CoupledSimulation
     from coupling.scenes import settling
@@ -43,10 +49,16 @@ def suspension(comm, distributed: bool, steps: int = 40) -> dict:
     )
     x = settling.place_grains(scene.case)
     state = GrainState.from_radii(x, 0.5 * scene.case.diameter, scene.case.grain_density)
-    sim = CoupledSimulation(scene, comm, grains=state).initialise()
-    rows = []
-    for _ in range(steps):
+    sim = CoupledSimulation(scene, comm, grains=state)
+    if restart is None or initialise_first:
+        sim.initialise()
+    if restart is not None:
+        sim.restore(restart)
+    rows, first = [], sim.steps_done + 1
+    while sim.steps_done < steps:
         stats = sim.step()
+        if checkpoint is not None and sim.steps_done == checkpoint_at:
+            sim.write_checkpoint(checkpoint)
         d = sim.diagnostics()
         rows.append([d["grain_mean_vy"], d["grain_kinetic_energy"], stats.fluid_force[1],
                      stats.grain_force[1], d["momentum_defect"]])  # fmt: skip
@@ -56,6 +68,7 @@ def suspension(comm, distributed: bool, steps: int = 40) -> dict:
     every = np.sort(np.concatenate(comm.allgather(ids))) if sim.distributed else ids
     rows = np.array(rows)
     return {
+        "first_step": first,
         "mean_vy": rows[:, 0].tolist(),
         "kinetic_energy": rows[:, 1].tolist(),
         "fluid_force": rows[:, 2].tolist(),
@@ -111,11 +124,21 @@ def run_both(comm, names, folder) -> dict:
 
 
 def main(argv) -> None:
+    """``OUT.json [names]``, or ``OUT.json restart CHECKPOINT STEPS [NEXT AT]``: the distributed
+    suspension from CHECKPOINT to step STEPS, writing NEXT after step AT."""
     import shutil
     import tempfile
 
     target, names = argv[0], argv[1:] or ["suspension", "fluidised_bed"]
     comm = MPI.COMM_WORLD
+    if names[0] == "restart":
+        path, steps, *more = names[1:]
+        then = {"checkpoint": more[0], "checkpoint_at": int(more[1])} if more else {}
+        result = suspension(comm, True, int(steps), restart=path, **then)
+        if comm.rank == 0:
+            with open(target, "w") as file:
+                json.dump({"ranks": comm.size, "suspension": result}, file, indent=1)
+        return
     folder = comm.bcast(tempfile.mkdtemp(prefix="sparge-checks-") if comm.rank == 0 else None)
     try:
         results = run_both(comm, names, folder)

@@ -146,11 +146,17 @@ class GrainWriter:
         (this rank's rows with ``distributed``; collective then)."""
         import h5py
 
+        from coupling.checkpoint import row_layout, write_rows_in_turn
+
         comm = self.comm
         data = {"x": np.ascontiguousarray(x, dtype=float), "radius": np.asarray(r, dtype=float)}
         data |= {key: np.asarray(value) for key, value in arrays.items()}
         distributed = distributed and comm.size > 1
-        counts = comm.allgather(data["x"].shape[0]) if distributed else [data["x"].shape[0]]
+        if distributed:
+            layout = row_layout(comm, data)
+            counts = layout["x"][0]
+        else:
+            counts = [data["x"].shape[0]]
         if comm.rank != 0 and not distributed:
             return
         n, dim = sum(counts), data["x"].shape[1]
@@ -168,14 +174,7 @@ class GrainWriter:
                     for key, value in data.items():
                         file[key][...] = value
         if distributed:
-            start = sum(counts[: comm.rank])
-            for turn in range(comm.size):
-                comm.Barrier()
-                if turn == comm.rank and counts[turn]:
-                    with h5py.File(temporary, "r+") as file:
-                        for key, value in data.items():
-                            file[key][start : start + counts[turn]] = value
-            comm.Barrier()
+            write_rows_in_turn(comm, temporary, "/", data, layout)
             if comm.rank != 0:
                 self.grids.append("")  # (the count of snapshots, kept on every rank)
                 return

@@ -8,6 +8,13 @@ record of the undisturbed-velocity estimate; time, step and removed-grain counte
 porosity's previous level is the fluid's ``phi``. No random generator is drawn from while
 stepping (grains are generated before step 0), so there is no random state to store. The file
 format is ``coupling.checkpoint``'s (atomic .h5).
+
+With distributed grains (``coupling.distributed_grains``) every per-grain array (the state
+with the global ids, debts, held fractions, undisturbed-velocity records, the diagnostics'
+per-grain rows ``sim.carried``) and the warm start (keyed by grain ids) are written as rows, by
+each rank in turn; read back, each rank takes the grains its cells hold (on as many ranks as
+wrote it: each its own block again, in order), so a checkpoint written on N ranks restarts on
+M.
 """
 
 import logging
@@ -52,27 +59,39 @@ def write(sim, path, extra: dict[str, np.ndarray] | None = None):
     if sim.fluid is not None:
         fields, metadata["fluid"] = sim.fluid.checkpoint()
         functions = {f"fluid.{name}": f for name, f in fields.items()}
+    per_grain = {}  # (rows with distributed grains)
     if sim.state is not None:
         solver = sim.grain_solver
-        arrays |= {f"grains.{k}": v for k, v in grain_arrays(sim.state).items()}
+        per_grain |= {f"grains.{k}": v for k, v in grain_arrays(sim.state).items()}
         arrays |= {f"walls.{k}": getattr(sim.walls, k) for k in WALL_FIELDS}
-        arrays |= {f"contacts.{k}": v for k, v in solver.checkpoint().items()}
+        per_grain |= {f"contacts.{k}": v for k, v in solver.checkpoint().items()}
         metadata["grain_solver"] = {"steps": solver.steps, "cap_hits": solver.cap_hits}
     if sim.coupled:
-        arrays["coupling.debt"] = sim.exchange.debt
-        arrays["coupling.held"] = sim.response.held
+        per_grain["coupling.debt"] = sim.exchange.debt
+        per_grain["coupling.held"] = sim.response.held
         arrays["coupling.ledger"] = sim.exchange.ledger.rows()
         if sim.self_disturbance is not None:
             for name, value in sim.self_disturbance.arrays().items():
-                arrays[f"coupling.self_disturbance.{name}"] = value
+                per_grain[f"coupling.self_disturbance.{name}"] = value
         metadata["porosity"] = {
             "clip_events": sim.porosity.clip_events,
             "clipped_volume_total": sim.porosity.clipped_volume_total,
         }
+    rows = {}
+    if sim.distributed:
+        rows = per_grain | {"grains.id": sim.grain_ids}
+        rows |= {f"carried.{holder.name}.{name}": getattr(holder, name)
+                 for holder, name in sim.carried}  # fmt: skip
+        metadata["distributed"] = {
+            "grain_counts": sim.comm.allgather(sim.state.n),
+            "migrated_total": sim.migrated_total,
+        }
+    else:
+        arrays |= per_grain
     arrays |= {f"extra.{k}": np.asarray(v) for k, v in (extra or {}).items()}
     return write_checkpoint(
         path, functions=functions, arrays=arrays, metadata=metadata, domain=sim.domain,
-        comm=sim.comm,
+        comm=sim.comm, rows=rows,
     )  # fmt: skip
 
 
@@ -89,11 +108,21 @@ def restore(sim, path) -> None:
             f"checkpoint: {str(path)!r} holds a {metadata.get('dim')}D scene with "
             f"{metadata.get('parts')}, not this {sim.dim}D one with {parts(sim.scene)}"
         )
+    if ("distributed" in metadata) != sim.distributed:
+        raise ValueError(
+            f"coupling.distributed_grains: the checkpoint {str(path)!r} was written with "
+            f"{'distributed' if 'distributed' in metadata else 'replicated'} grains, this "
+            f"scene has {'distributed' if sim.distributed else 'replicated'} ones"
+        )
+    ownership = (None, None)
     if sim.scene.grains is not None:
         from grains.state import GrainState
 
-        state = GrainState(**prefixed(arrays, "grains."))
-        adopt_grains(sim, state, walls_from(prefixed(arrays, "walls."), sim.dim))
+        grains = prefixed(arrays, "grains.")
+        if sim.distributed:
+            ownership = (grains.pop("id"), metadata["distributed"]["grain_counts"])
+        state = GrainState(**grains)
+        adopt_grains(sim, state, walls_from(prefixed(arrays, "walls."), sim.dim), *ownership)
     if not sim.initialised:
         sim.build(("grains", "locator", "porosity"))
         sim.initialised = True
@@ -103,6 +132,9 @@ def restore(sim, path) -> None:
         sim.grain_solver.restore(prefixed(arrays, "contacts."))
         sim.grain_solver.steps = int(metadata["grain_solver"]["steps"])
         sim.grain_solver.cap_hits = int(metadata["grain_solver"]["cap_hits"])
+    if sim.distributed:
+        arrays = _own_rows(sim, arrays, ownership[0])
+        sim.migrated_total = int(metadata["distributed"]["migrated_total"])
     if sim.coupled:
         sim.exchange.debt = np.array(arrays["coupling.debt"], dtype=np.float64)
         sim.response.held = np.array(arrays["coupling.held"], dtype=np.float64)
@@ -122,7 +154,7 @@ def restore(sim, path) -> None:
     sim.remeshes = int(metadata.get("remeshes", 0))
     sim.remeshed_at = int(metadata.get("remeshed_at", -1))
     sim.fluid_at_grains = None
-    sim.restored_extra = prefixed(arrays, "extra.")
+    sim.restored_extra = prefixed(arrays, "extra.") | prefixed(arrays, "carried.")
     if metadata.get("dt") != sim.scene.time.dt:
         log.warning(
             "restore: the checkpoint's run stepped with dt = %s s, this scene with %s s: "
@@ -148,16 +180,35 @@ def prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray
     return {k.removeprefix(prefix): v for k, v in arrays.items() if k.startswith(prefix)}
 
 
-def adopt_grains(sim, state, walls) -> None:
+def _own_rows(sim, arrays: dict[str, np.ndarray], ids: np.ndarray) -> dict[str, np.ndarray]:
+    """The stored per-grain arrays of every rank (in the order of their ``ids``) cut to this
+    rank's grains, in its order (``sim.grain_ids``); the warm start as its solver takes it."""
+    sorter = np.argsort(ids)
+    rows = sorter[np.searchsorted(ids, sim.grain_ids, sorter=sorter)]
+    per_grain = ("coupling.debt", "coupling.held", "coupling.self_disturbance.", "carried.")
+    return {
+        k: np.ascontiguousarray(v[rows]) if k.startswith(per_grain) else v
+        for k, v in arrays.items()
+    }
+
+
+def adopt_grains(sim, state, walls, ids=None, rank_counts=None) -> None:
     """Take ``state`` and ``walls`` as the grains (a restore); before ``initialise``, as
-    the initial grains."""
+    the initial grains. With distributed grains: all the grains with their global ``ids``
+    and how many each rank held, in order (``build.distribute_grains``)."""
     if not sim.initialised:
-        sim.set_initial_grains(state, walls)
+        sim.set_initial_grains(state, walls, ids, rank_counts)
         return
     from grains.solver import GrainSolver
 
     sim.state, sim.walls = state, walls
-    sim.grain_solver = GrainSolver(state, sim.scene.grains, walls, gravity=sim.scene.gravity)
+    if sim.distributed:
+        from coupling.build import distribute_grains
+
+        distribute_grains(sim, ids, rank_counts)
+        state = sim.state
+    else:
+        sim.grain_solver = GrainSolver(state, sim.scene.grains, walls, gravity=sim.scene.gravity)
     if sim.coupled:
         from coupling.porosity import grain_volume
 

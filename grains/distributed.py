@@ -312,6 +312,26 @@ class DistributedGrainSolver:
             c += width
         return left, out
 
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """This rank's warm start, for a restart on any number of ranks: the keys of its owned
+        contacts' last step, ``key`` (n, 2) int64 (the lower grain id; the other grain's id, or
+        -1 - k for wall k), and their impulses ``impulse`` (n, 2 in 2D, 4 in 3D; N s)."""
+        return {"key": np.column_stack([self._key_a, self._key_b]).astype(np.int64),
+                "impulse": self._key_p.copy()}  # fmt: skip
+
+    def restore(self, data: dict[str, np.ndarray]) -> None:
+        """Take, of every rank's ``checkpoint`` rows (concatenated), those of the contacts whose
+        lower grain this rank owns (the state and walls are already the checkpoint's)."""
+        key = np.asarray(data["key"], np.int64).reshape(-1, 2)
+        impulse = np.asarray(data["impulse"], np.float64).reshape(key.shape[0], -1)
+        if impulse.shape[1] != self._impulse_width:
+            raise ValueError(
+                f"impulse: {impulse.shape[1]} columns stored, {self._impulse_width} in {self.dim}D"
+            )
+        mine = np.isin(key[:, 0], self.ids)
+        self._key_a, self._key_b = key[mine, 0].copy(), key[mine, 1].copy()
+        self._key_p = np.ascontiguousarray(impulse[mine])
+
     def keep(self, keep: np.ndarray) -> int:
         """Keep the owned grains of the mask ``keep`` (n,), drop the others with the warm-start
         impulses they carry; returns how many were dropped over all ranks. Collective."""

@@ -115,7 +115,6 @@ def _suspension(*sets):
 @pytest.mark.parametrize(
     "sets, field",
     [
-        (["output.checkpoint_every=5"], "output.checkpoint_every"),
         (
             ["grains.plates.friction=0.3", "grains.plates.gap=1e-3", "coupling.hele_shaw_gap=1e-3"],
             "grains.plates.friction",
@@ -129,14 +128,92 @@ def test_what_distributed_grains_do_not_do_is_refused_before_any_work(comm, sets
     assert sim.domain is None  # nothing built
 
 
-@pytest.mark.mpi
-def test_a_checkpoint_of_distributed_grains_is_refused(comm, mpi_tmp_path):
-    scene = _suspension("case.count=50")
-    x = settling.place_grains(scene.case)
-    from grains.state import GrainState
+SUSPENSION_KEYS = ("mean_vy", "kinetic_energy", "fluid_force", "grain_force", "momentum_defect")
 
-    state = GrainState.from_radii(x, 0.5 * scene.case.diameter, scene.case.grain_density)
-    sim = CoupledSimulation(scene, comm, grains=state).initialise()
-    with pytest.raises(ValueError, match="distributed_grains"):
-        sim.write_checkpoint(mpi_tmp_path / "checkpoint.h5")
-    assert not (mpi_tmp_path / "checkpoint.h5").exists()
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("initialise_first", [False, True], ids=["fresh", "initialised"])
+def test_a_checkpoint_goes_on_as_the_run_on_as_many_ranks(comm, mpi_tmp_path, initialise_first):
+    """Written and read on the same ranks, each rank takes its own grains back in their order,
+    with their warm start, debts and drag response: the run goes on as if never stopped (on 1
+    rank bit for bit; on 2, to MUMPS's run-to-run round-off: measured bitwise too)."""
+    path = mpi_tmp_path / "checkpoint.h5"
+    whole = checks.suspension(comm, True, 20, checkpoint=path, checkpoint_at=10)
+    again = checks.suspension(comm, True, 20, restart=path, initialise_first=initialise_first)
+    assert again["first_step"] == 11
+    for key in SUSPENSION_KEYS:
+        assert _relative(whole[key][10:], again[key]) <= (0.0 if comm.size == 1 else 1e-12), key
+    for key in ("porosity_solid", "ids_complete", "migrated", "fewest_on_a_rank"):
+        assert again[key] == whole[key], key
+    if comm.size > 1:
+        assert whole["migrated"] > 0  # grains changed rank before and after the checkpoint
+
+
+def test_a_checkpoint_from_one_rank_goes_on_on_two_then_three(tmp_path):
+    """Written on 1 rank at step 10, restarted on 2 to step 20 (writing another), then on 3 to
+    step 30: each leg follows the uninterrupted 1-rank run as the runs on 2 and 3 ranks follow
+    it (measured: 1e-7 and 2e-7 of each quantity's largest value; the contacts across ranks
+    stop at the solver's tolerance)."""
+    from mpi4py import MPI
+
+    first, second = tmp_path / "step-10.h5", tmp_path / "step-20.h5"
+    whole = checks.suspension(MPI.COMM_SELF, True, 30, checkpoint=first, checkpoint_at=10)
+    module = "coupling.distributed_checks"
+    legs = [
+        three_ranks.run_on_ranks(
+            2, module, tmp_path, "restart", str(first), "20", str(second), "20"
+        ),
+        three_ranks.run_on_ranks(3, module, tmp_path, "restart", str(second), "30"),
+    ]
+    for ranks, start, leg in zip((2, 3), (10, 20), legs, strict=True):
+        assert leg["ranks"] == ranks
+        leg = leg["suspension"]
+        assert leg["first_step"] == start + 1
+        for key in SUSPENSION_KEYS[:4]:
+            assert _relative(whole[key][start : start + 10], leg[key]) < 1e-5, (ranks, key)
+        assert max(leg["momentum_defect"]) < 1e-13
+        assert leg["ids_complete"] and leg["fewest_on_a_rank"] > 0
+        assert abs(leg["porosity_solid"] - leg["grain_solid"]) <= 1e-12 * leg["grain_solid"]
+    assert legs[1]["suspension"]["migrated"] > legs[0]["suspension"]["migrated"] > 0
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("written_distributed", [True, False])
+def test_a_checkpoint_of_the_other_kind_of_grains_is_refused(comm, mpi_tmp_path,
+                                                             written_distributed):  # fmt: skip
+    path = mpi_tmp_path / "checkpoint.h5"
+    checks.suspension(comm, written_distributed, 1, checkpoint=path, checkpoint_at=1)
+    with pytest.raises(ValueError, match="coupling.distributed_grains: the checkpoint"):
+        checks.suspension(comm, not written_distributed, 2, restart=path)
+
+
+@pytest.mark.mpi
+def test_the_air_injection_restarts_from_the_command_line_with_distributed_grains(
+    comm, mpi_tmp_path
+):
+    """The quick air injection with distributed grains stopped at step 12 with a checkpoint at
+    step 10 (``output.checkpoint_every``), restarted with ``--restart``: its grains, gas balance
+    and grain displacement end where the uninterrupted run's end (bit for bit on 1 rank;
+    measured bitwise on 2). Its bed's contacts make the warm start matter: restored without it,
+    the grains end 2.8e-6 m away (measured)."""
+    from coupling.cli import demo_main
+    from coupling.scenes import air_injection as demo
+
+    def main(out, *more):
+        argv = ["--quick", "--out", str(mpi_tmp_path / out),
+                "--set", "coupling.distributed_grains=true", *more]  # fmt: skip
+        return demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv, comm=comm)
+
+    whole = main("whole")  # 20 steps
+    main("part", "--set", "case.t_end=0.024", "--set", "output.checkpoint_every=5")
+    checkpoint = mpi_tmp_path / "part" / "checkpoint.h5"
+    again = main("part", "--restart", str(checkpoint))
+    comm.barrier()
+    tolerance = 0.0 if comm.size == 1 else 1e-12
+    for key in ("steps", "grains", "gas_injected", "gas_in_domain", "mean_displacement",
+                "max_displacement", "gauss_seidel_mean", "emission_points"):  # fmt: skip
+        assert again[key] == pytest.approx(whole[key], rel=tolerance, abs=0.0), key
+    ends = [read_grains(mpi_tmp_path / out)[-1] for out in ("whole", "part")]
+    x = [snap["x"][np.argsort(snap["id"])] for snap in ends]
+    assert ends[0]["time"] == ends[1]["time"]
+    assert np.abs(x[1] - x[0]).max() <= tolerance * np.abs(x[0]).max()

@@ -33,9 +33,11 @@ class GrainDisplacement(Diagnostic):
         self.x0 = self.r0 = None
         self.current: dict[str, float] = {}
         self.fluidised_count = self.grain_count = None
+        self._sim = None  # the simulation it follows (``start``)
 
     def start(self, sim, run) -> None:
         self.x0, self.r0 = sim.state.x.copy(), sim.state.r.copy()
+        self._sim = sim
         self._initial_sums(sim)
         if sim.distributed and (self, "x0") not in sim.carried:  # each start goes with its grain
             sim.carried += [(self, "x0"), (self, "r0")]
@@ -157,20 +159,32 @@ class GrainDisplacement(Diagnostic):
         }
 
     def state(self) -> dict[str, np.ndarray]:
-        none = self.grain_count is None
+        """The diagnostic's state for a checkpoint (with distributed grains, the starts go with
+        their grains, ``sim.carried``, and the squares' counts are summed over the ranks:
+        collective)."""
+        fluidised, grains = self.fluidised_count, self.grain_count
+        distributed = self._sim is not None and self._sim.distributed
+        if distributed and grains is not None:
+            fluidised, grains = self._sim.grain_sum(np.stack([fluidised, grains]))
+        none = grains is None
         return {
-            "x0": self.x0, "r0": self.r0, "peak": np.array([self.peak[k] for k in PEAKS]),
-            "fluidised_count": np.zeros(0) if none else self.fluidised_count,
-            "grain_count": np.zeros(0) if none else self.grain_count,
-        }  # fmt: skip
+            "peak": np.array([self.peak[k] for k in PEAKS]),
+            "initial": np.array([self.initial_grains, self.initial_area]),
+            "fluidised_count": np.zeros(0) if none else fluidised,
+            "grain_count": np.zeros(0) if none else grains,
+        } | ({} if distributed else {"x0": self.x0, "r0": self.r0})
 
     def restore(self, arrays) -> None:
         self.x0 = np.array(arrays["x0"], dtype=np.float64)
         self.r0 = np.array(arrays["r0"], dtype=np.float64)
-        self.initial_grains = self.r0.size  # (checkpoints hold replicated grains)
-        self.initial_area = float(np.sum(np.pi * self.r0**2))
+        self.initial_grains, self.initial_area = self.r0.size, float(np.sum(np.pi * self.r0**2))
+        if "initial" in arrays:
+            self.initial_grains, self.initial_area = int(arrays["initial"][0]), arrays["initial"][1]
         self.peak = {k: int(v) for k, v in zip(PEAKS, arrays["peak"], strict=True)}
         self.fluidised_count = self.grain_count = None  # none in the checkpoint: from here
         if "grain_count" in arrays and np.size(arrays["grain_count"]):
             self.fluidised_count = np.array(arrays["fluidised_count"], dtype=np.float64)
             self.grain_count = np.array(arrays["grain_count"], dtype=np.float64)
+            sim = self._sim
+            if sim is not None and sim.distributed and sim.comm.rank:  # (rank 0: the sums)
+                self.fluidised_count[:] = self.grain_count[:] = 0.0

@@ -11,7 +11,9 @@ figures are the slowest rank's milliseconds a step by timer (contacts, coupling,
 grains each rank holds, its largest resident memory and the bytes of its grain arrays.
 
     python bench/coupled_distributed.py [--steps N] [--warmup W] [--ranks 1,2] [--rounds R]
-                                        [--quick] [--out FILE.json]
+                                        [--radius-scale S] [--quick] [--out FILE.json]
+
+``--radius-scale 0.5`` halves the disks' radius: four times as many (9,600) in the same layer.
 
 The rank counts alternate over ``--rounds`` rounds, each run after ``--pause`` seconds idle,
 and the ratios are of the medians. The machine's load before each run is recorded: on 2 cores
@@ -69,16 +71,29 @@ def wide_depot(distributed: bool, radius_scale: float = 1.0):
     return replace(scene, mesh=mesh, coupling=coupling), state
 
 
-def measure(distributed: bool, steps: int, warmup: int) -> dict:
+def measure(distributed: bool, steps: int, warmup: int, radius_scale: float = 1.0) -> dict:
     """One run of the wide depot on the ranks of COMM_WORLD. Collective."""
     from coupling.coupled import CoupledSimulation
 
     comm = MPI.COMM_WORLD
-    scene, state = wide_depot(distributed)
+    scene, state = wide_depot(distributed, radius_scale)
     sim = CoupledSimulation(scene, comm, grains=state).initialise()
     for _ in range(warmup):
         sim.step()
     before = {k: sim.timer.seconds.get(k, 0.0) for k in TIMERS}
+    solver = sim.grain_solver
+    counted = {"sub_steps": 0, "sweeps": 0, "exchanges": 0}
+    step = solver.step
+
+    def counting_step(*args, **kwargs):
+        stats = step(*args, **kwargs)
+        counted["sub_steps"] += 1
+        counted["sweeps"] += stats.iterations
+        counted["exchanges"] += getattr(stats, "exchanges", 1)
+        return stats
+
+    solver.step = counting_step
+    detections = getattr(solver, "detections", None)
     comm.barrier()
     start = time.perf_counter()
     for _ in range(steps):
@@ -97,12 +112,17 @@ def measure(distributed: bool, steps: int, warmup: int) -> dict:
         "max_rss_mib_per_rank": comm.allgather(round(rss, 1)),
         "grain_mean_vy": sim.diagnostics()["grain_mean_vy"],
         "migrated": sim.migrated_total,
+        "per_sub_step": {k: counted[k] / counted["sub_steps"] for k in ("sweeps", "exchanges")},
+        "detections_in_timed_steps": (
+            None if detections is None else solver.detections - detections
+        ),
+        "timed_sub_steps": counted["sub_steps"],
     }
 
 
-def ranks_main(steps: int, warmup: int, out: str) -> None:
+def ranks_main(steps: int, warmup: int, out: str, radius_scale: float) -> None:
     """Inside mpiexec: replicated, then distributed; rank 0 writes ``out``."""
-    runs = [measure(distributed, steps, warmup) for distributed in (False, True)]
+    runs = [measure(distributed, steps, warmup, radius_scale) for distributed in (False, True)]
     if MPI.COMM_WORLD.rank == 0:
         Path(out).write_text(json.dumps({"ranks": MPI.COMM_WORLD.size, "runs": runs}))
 
@@ -115,16 +135,18 @@ def main(argv=None) -> None:
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--pause", type=float, default=30.0, help="s of idle before each run")
     p.add_argument("--quick", action="store_true", help="5 steps after 2")
+    p.add_argument("--radius-scale", type=float, default=1.0, help="of the disks' radius")
     p.add_argument("--out", default=None)
     p.add_argument("--inside", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     steps, warmup = (5, 2) if args.quick else (args.steps, args.warmup)
     if args.inside:
-        ranks_main(steps, warmup, args.inside)
+        ranks_main(steps, warmup, args.inside, args.radius_scale)
         return
     mpiexec = Path(sys.executable).parent / "mpiexec"
     record = run_header("coupled_distributed", args.quick)
     record |= {"scene": "depot (bench/coupled_step.py) in a 0.6 x 0.4 m box", "steps": steps}
+    record["radius_scale"] = args.radius_scale
     record["warmup"] = warmup
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PMI", "MPI", "HYDRA"))}
     env |= {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
@@ -137,7 +159,8 @@ def main(argv=None) -> None:
             inside = HERE / "results" / "quick" / f".coupled_distributed_{ranks}.json"
             inside.parent.mkdir(parents=True, exist_ok=True)
             command = [str(mpiexec), "-n", str(ranks), sys.executable, __file__, "--inside",
-                       str(inside), "--steps", str(steps), "--warmup", str(warmup)]  # fmt: skip
+                       str(inside), "--steps", str(steps), "--warmup", str(warmup),
+                       "--radius-scale", str(args.radius_scale)]  # fmt: skip
             subprocess.run(command, check=True, env=env, cwd=HERE.parent)
             run = json.loads(inside.read_text())
             inside.unlink()

@@ -86,6 +86,11 @@ def write(sim, path, extra: dict[str, np.ndarray] | None = None):
             "grain_counts": sim.comm.allgather(sim.state.n),
             "migrated_total": sim.migrated_total,
         }
+        metadata["distributed"]["list_counts"] = {
+            name: sim.comm.allgather(len(value))
+            for name, value in rows.items()
+            if name.startswith("contacts.list.")
+        }
     else:
         arrays |= per_grain
     arrays |= {f"extra.{k}": np.asarray(v) for k, v in (extra or {}).items()}
@@ -129,7 +134,10 @@ def restore(sim, path) -> None:
     if sim.fluid is not None:
         sim.fluid.restore(fields, metadata["fluid"])
     if sim.state is not None:
-        sim.grain_solver.restore(prefixed(arrays, "contacts."))
+        contacts = prefixed(arrays, "contacts.")
+        if sim.distributed:
+            contacts = _own_list(sim, contacts, *ownership, metadata["distributed"])
+        sim.grain_solver.restore(contacts)
         sim.grain_solver.steps = int(metadata["grain_solver"]["steps"])
         sim.grain_solver.cap_hits = int(metadata["grain_solver"]["cap_hits"])
     if sim.distributed:
@@ -178,6 +186,26 @@ def walls_from(arrays: dict[str, np.ndarray], dim: int):
 
 def prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
     return {k.removeprefix(prefix): v for k, v in arrays.items() if k.startswith(prefix)}
+
+
+def _own_list(sim, contacts, ids, grain_counts, stored) -> dict[str, np.ndarray]:
+    """The stored warm start, with this rank's block of the stored contact lists and halos
+    where every rank holds its own grains of the checkpoint in their order (the same ranks);
+    without the lists otherwise. Collective."""
+    comm = sim.comm
+    listed = {k for k in contacts if k.startswith("list.")}
+    out = {k: v for k, v in contacts.items() if k not in listed}
+    ours = False
+    if listed and len(grain_counts) == comm.size:
+        start = sum(grain_counts[: comm.rank])
+        ours = np.array_equal(ids[start : start + grain_counts[comm.rank]], sim.grain_ids)
+    if comm.allreduce(int(not ours)):
+        return out
+    for name in listed:
+        counts = stored["list_counts"][f"contacts.{name}"]
+        start = sum(counts[: comm.rank])
+        out[name] = contacts[name][start : start + counts[comm.rank]]
+    return out
 
 
 def _own_rows(sim, arrays: dict[str, np.ndarray], ids: np.ndarray) -> dict[str, np.ndarray]:

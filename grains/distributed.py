@@ -8,7 +8,10 @@ ghost copies of its neighbours' grains (``grains.partition``). One step:
 2. ghosts: position, radius, material and free velocity from their owners;
 3. candidate contacts among owned and ghost grains; a contact belongs to the rank that owns
    its grain of lower id (a wall contact: its grain's rank), so each is solved once; its
-   warm-start impulse is kept under the two grains' ids;
+   warm-start impulse is kept under the two grains' ids. The candidates, the ghost set and
+   its exchange plan are kept from step to step (the last impulses the warm start) until, on
+   some rank, a grain or wall may have moved alert / 2 since their detection, or grains
+   arrived, left or were dropped (the serial solver's rule, one reduction a step);
 4. the contacts, by blocks: each rank runs ``block_sweeps`` sweeps of Gauss-Seidel on its own
    contacts (``grains.gauss_seidel``, the serial iteration with its local normal correction),
    which moves its ghost copies too; then the ghosts' velocity changes are summed onto their
@@ -43,7 +46,15 @@ from grains.gauss_seidel import (
     iterate,
     warm_start,
 )
-from grains.kernels import finish_step, free_velocity, pack_and_geometry, transfer_impulses
+from grains.kernels import (
+    finish_step,
+    free_velocity,
+    max_displacement,
+    max_speed,
+    pack_and_geometry,
+    transfer_impulses,
+    wall_reach,
+)
 from grains.neighbours import PAIR, cell_sort, facet_cells, find_candidates, make_grid
 from grains.partition import ExchangePlan, cube_keys, exchange, ghost_rows, linear_keys
 from grains.state import GrainState
@@ -157,6 +168,11 @@ class DistributedGrainSolver:
         self._wall_rows = np.zeros(0, np.int64)
         self.cap_hits = 0
         self.steps = 0
+        self.detections = 0  # steps that re-detected the contacts and rebuilt the halo
+        #: the contact list of the last detection, reused while no grain or wall has moved
+        #: alert / 2 since (the serial solver's rule, decided over all ranks): (order, ci, cj,
+        #: kind, C, keys, gid, x_ref, wall facets, wall planes); None: detect at the next step
+        self._list = None
         self._migrate(self.owner_of(state.x))
 
     # ------------------------------------------------------------------ public
@@ -226,14 +242,16 @@ class DistributedGrainSolver:
             st.v, omega, st.m, st.inertia, st.r, st.fixed, dt, self.gravity, force, torque, drag,
             u_f, v_free, w_free, wm, wi,
         )  # fmt: skip
-        # ghosts
-        send_rows = self._halo(st.x)
+        # ghosts (the halo rebuilt with the contacts)
+        detect = self._must_detect(st.x, v_free, dt)
+        if detect:
+            send_rows = self._halo(st.x)
+            self._plan = ExchangePlan(comm, [rows.size for rows in send_rows])
+            self._shared = np.concatenate(send_rows)  # owned rows, by destination
         own = np.column_stack(
             [self.ids, st.x, st.r, st.material, st.fixed, v_free, w_free, wm, wi]
         ).astype(np.float64)
         width = own.shape[1]
-        self._plan = ExchangePlan(comm, [rows.size for rows in send_rows])
-        self._shared = np.concatenate(send_rows)  # owned rows, by destination
         ghosts = self._plan.forward(own[self._shared], width)
         loc = np.concatenate([own, ghosts])
         n_loc = loc.shape[0]
@@ -249,8 +267,17 @@ class DistributedGrainSolver:
         wm_loc = np.ascontiguousarray(loc[:, c + dim + ncol_w])
         wi_loc = np.ascontiguousarray(loc[:, c + dim + ncol_w + 1])
         # contacts
-        order, ci, cj, kind, C, gap, keys = self._contacts(x, r, fixed, material, gid, n)
         walls = self.walls
+        if detect:
+            order, ci, cj, kind, C, gap, keys = self._contacts(x, r, fixed, material, gid, n)
+            self._list = (order, ci, cj, kind, C, keys, gid, x.copy(), walls.facets.copy(),
+                          walls.planes.copy())  # fmt: skip
+            self.detections += 1
+        else:  # the last step's list, its impulses the warm start
+            order, ci, cj, kind, C, keys, listed, *_ = self._list
+            if self.check and not np.array_equal(listed, gid):
+                raise RuntimeError("grains: the local grains changed without a new detection")
+            gap = np.zeros(ci.size)
         nb = n_loc + walls.count
         B = np.empty((nb, BODY_COLUMNS[dim]))
         xs = np.empty((n_loc, dim))
@@ -315,13 +342,26 @@ class DistributedGrainSolver:
     def checkpoint(self) -> dict[str, np.ndarray]:
         """This rank's warm start, for a restart on any number of ranks: the keys of its owned
         contacts' last step, ``key`` (n, 2) int64 (the lower grain id; the other grain's id, or
-        -1 - k for wall k), and their impulses ``impulse`` (n, 2 in 2D, 4 in 3D; N s)."""
-        return {"key": np.column_stack([self._key_a, self._key_b]).astype(np.int64),
-                "impulse": self._key_p.copy()}  # fmt: skip
+        -1 - k for wall k), and their impulses ``impulse`` (n, 2 in 2D, 4 in 3D; N s); and,
+        where every rank holds one, its contact list and halo (``list.*``: a restart on as
+        many ranks, each with its own grains in order, goes on with them bit for bit).
+        Collective."""
+        out = {"key": np.column_stack([self._key_a, self._key_b]).astype(np.int64),
+               "impulse": self._key_p.copy()}  # fmt: skip
+        if self.comm.allreduce(int(self._list is None)) == 0:
+            order, ci, cj, kind, C, (a, b, swap), gid, x_ref, facets, planes = self._list
+            listed = {"order": order, "ci": ci, "cj": cj, "kind": kind, "C": C, "a": a, "b": b,
+                      "swap": swap, "gid": gid, "x_ref": x_ref, "facets_ref": facets,
+                      "planes_ref": planes, "shared": self._shared,
+                      "send_counts": self._plan.send_counts[None, :]}  # fmt: skip
+            out |= {f"list.{name}": np.asarray(value) for name, value in listed.items()}
+        return out
 
     def restore(self, data: dict[str, np.ndarray]) -> None:
         """Take, of every rank's ``checkpoint`` rows (concatenated), those of the contacts whose
-        lower grain this rank owns (the state and walls are already the checkpoint's)."""
+        lower grain this rank owns (the state and walls are already the checkpoint's); and
+        the contact list and halo ``list.*`` where given (this rank's own, on every rank).
+        Collective."""
         key = np.asarray(data["key"], np.int64).reshape(-1, 2)
         impulse = np.asarray(data["impulse"], np.float64).reshape(key.shape[0], -1)
         if impulse.shape[1] != self._impulse_width:
@@ -331,6 +371,27 @@ class DistributedGrainSolver:
         mine = np.isin(key[:, 0], self.ids)
         self._key_a, self._key_b = key[mine, 0].copy(), key[mine, 1].copy()
         self._key_p = np.ascontiguousarray(impulse[mine])
+        self._list = None
+        if "list.gid" not in data:
+            return
+        listed = {k.removeprefix("list."): np.asarray(v) for k, v in data.items()
+                  if k.startswith("list.")}  # fmt: skip
+        n = self.state.n
+        ours = listed["gid"].shape[0] >= n and np.array_equal(listed["gid"][:n], self.ids)
+        if self.comm.allreduce(int(not ours)):
+            return  # (not each rank's own grains: the next step detects)
+        self._plan = ExchangePlan(self.comm, listed["send_counts"].reshape(-1))
+        self._shared = listed["shared"].astype(np.int64)
+        keys = (listed["a"].astype(np.int64), listed["b"].astype(np.int64),
+                listed["swap"].astype(bool))  # fmt: skip
+        self._list = (
+            listed["order"].astype(np.int64), listed["ci"].astype(np.int64),
+            listed["cj"].astype(np.int64), listed["kind"].astype(np.int8),
+            np.ascontiguousarray(listed["C"], np.float64), keys, listed["gid"].astype(np.int64),
+            np.ascontiguousarray(listed["x_ref"], np.float64),
+            np.ascontiguousarray(listed["facets_ref"], np.float64),
+            np.ascontiguousarray(listed["planes_ref"], np.float64),
+        )  # fmt: skip
 
     def keep(self, keep: np.ndarray) -> int:
         """Keep the owned grains of the mask ``keep`` (n,), drop the others with the warm-start
@@ -345,11 +406,26 @@ class DistributedGrainSolver:
             self._key_p = np.ascontiguousarray(self._key_p[kept])
             self.ids = self.ids[keep]
             self.state = st.select(keep)
+            self._list = None
         dropped = int(self.comm.allreduce(int((~keep).sum())))
         self.total -= dropped
         return dropped
 
     # ------------------------------------------------------------------ pieces
+    def _must_detect(self, x: np.ndarray, v_free: np.ndarray, dt: float) -> bool:
+        """Whether this step re-detects the contacts and rebuilds the halo: on any rank, no
+        list yet, its grains changed (migration, removal, restore), or a grain or a wall may
+        move alert / 2 since the last detection by the step's end. Collective."""
+        stale = self._list is None or self._list[7].shape[0] < x.shape[0]  # (a safeguard)
+        if not stale:
+            x_ref, facets_ref, planes_ref = self._list[7][: x.shape[0]], *self._list[8:]
+            walls = self.walls
+            reach = max_displacement(x, x_ref) + dt * max_speed(v_free) if x.shape[0] else 0.0
+            walls_reach = wall_reach(walls.facets, facets_ref, walls.planes[:, 0],
+                                     planes_ref[:, 0], walls.velocity, dt)  # fmt: skip
+            stale = 2.0 * reach >= self.alert or reach + walls_reach >= self.alert
+        return self.comm.allreduce(int(stale)) > 0 if self.comm.size > 1 else bool(stale)
+
     def _halo(self, x: np.ndarray) -> list[np.ndarray]:
         """Rows of the owned grains that each rank keeps as ghosts."""
         comm, dim = self.comm, self.dim
@@ -542,6 +618,8 @@ class DistributedGrainSolver:
         karrived = exchange(comm, kblocks, keyed.shape[1])
         stay = ~leave
         kstay = keyed_owner == rank
+        if leave.any() or arrived.shape[0]:
+            self._list = None
         rows = np.concatenate([rows[stay], arrived])
         keyed = np.concatenate([keyed[kstay], karrived])
         self._set_rows(rows[:, : rows.shape[1] - width])

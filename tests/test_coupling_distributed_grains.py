@@ -183,6 +183,27 @@ def test_a_checkpoint_from_one_rank_goes_on_on_two_then_three(tmp_path):
     assert legs[1]["suspension"]["migrated"] > legs[0]["suspension"]["migrated"] > 0
 
 
+@pytest.mark.slow
+def test_four_oversubscribed_ranks_settle_alike_and_restart(tmp_path):
+    """4 ranks on 2 cores, for correctness only (about 40 s): the suspension against replicated
+    grains (measured 4e-7 of each quantity's largest value), and a checkpoint written on 1 rank
+    restarted on 4 (4e-7 of the uninterrupted run)."""
+    from mpi4py import MPI
+
+    module = "coupling.distributed_checks"
+    res = three_ranks.run_on_ranks(4, module, tmp_path, "suspension")
+    assert res["ranks"] == 4
+    check_suspension(res["suspension"]["replicated"], res["suspension"]["distributed"], 4)
+    first = tmp_path / "step-10.h5"
+    whole = checks.suspension(MPI.COMM_SELF, True, 30, checkpoint=first, checkpoint_at=10)
+    leg = three_ranks.run_on_ranks(4, module, tmp_path, "restart", str(first), "30")
+    assert leg["ranks"] == 4
+    leg = leg["suspension"]
+    for key in SUSPENSION_KEYS[:4]:
+        assert _relative(whole[key][10:30], leg[key]) < 1e-5, key
+    assert max(leg["momentum_defect"]) < 1e-13 and leg["ids_complete"]
+
+
 @pytest.mark.mpi
 @pytest.mark.parametrize("written_distributed", [True, False])
 def test_a_checkpoint_of_the_other_kind_of_grains_is_refused(comm, mpi_tmp_path,

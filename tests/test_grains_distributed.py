@@ -83,14 +83,11 @@ def test_three_ranks(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured: packing 0.47 % above the serial run's, coordination 2.4 % below (3.097 "
-    "against 3.174; the same above 1e-3 of the mean force); both runs cap 8-10 % of the steps",
-)
 def test_a_deposit_on_three_ranks_packs_like_the_serial_solver(tmp_path):
     """24 x 12 grains (at 16 x 8 one contact is 0.5 % of the coordination; 3 ranks measured
-    2.0 % off there, 2 ranks up to 1.0 %). About 4 minutes."""
+    2.0 % off there, 2 ranks up to 1.0 %). Measured: packing 0.008 % below the serial run's,
+    coordination 1.1 % below (3.139 against 3.174), 61 and 78 capped steps of 800. About 4
+    minutes."""
     check_deposit(run_on_three_ranks(tmp_path, "deposit_large")["deposit_large"])
 
 

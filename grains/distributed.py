@@ -17,14 +17,19 @@ ghost copies of its neighbours' grains (``grains.partition``). One step:
    which moves its ghost copies too; then the ghosts' velocity changes are summed onto their
    owners and the owners' velocities copied back to the ghosts (the non-linear block
    Gauss-Seidel of Preclik and Rüde, Comput. Part. Mech. 2 (2015) 173; Shojaaee et al.,
-   J. Comput. Phys. 2012). After the first block the loaded contacts' normal impulses are
-   corrected together over all ranks by conjugate gradients (``grains.distributed_cg``;
-   ``correction_every`` repeats it, ``correction_iterations`` caps it, 0 turns it off), which
-   carries a load across rank boundaries that blocks pass on one exchange at a time. Every
-   contact's impulse enters each of its grains exactly once, so momentum is exchanged
-   exactly. The iteration stops when every rank's last full sweep and the exchange both
-   changed no velocity by ``tolerance``, or at ``max_iterations`` sweeps (the most a rank ran
-   in each block, summed);
+   J. Comput. Phys. 2012). A grain whose contacts lie on k > 1 ranks is split in mass
+   between its copies (each has 1 / k of its mass and inertia) and the exchange gives it the
+   copies' mean change, so that the ranks' simultaneous pushes add up to one consistent
+   update (the mass splitting of Tonge, Benevolenski and Voroshilov, ACM Trans. Graph. 31
+   (2012) 105): plain summed changes overshoot where several ranks push one grain, and
+   diverged (1.14 a block, to overflow) in a 3-rank fluidised bed. After the first block
+   the loaded contacts' normal impulses are corrected together over all ranks by conjugate
+   gradients (``grains.distributed_cg``; ``correction_every`` repeats it,
+   ``correction_iterations`` caps it, 0 turns it off), which carries a load across rank
+   boundaries that blocks pass on one exchange at a time. Every contact's impulse enters
+   each of its grains exactly once, so momentum is exchanged exactly. The iteration stops
+   when every rank's last full sweep and the exchange both changed no velocity by
+   ``tolerance``, or at ``max_iterations`` sweeps (the most a rank ran in each block, summed);
 5. motion of the owned grains, then migration to the rank that owns their new centre, with
    the warm-start impulses of the contacts they carry.
 
@@ -173,6 +178,8 @@ class DistributedGrainSolver:
         #: alert / 2 since (the serial solver's rule, decided over all ranks): (order, ci, cj,
         #: kind, C, keys, gid, x_ref, wall facets, wall planes); None: detect at the next step
         self._list = None
+        #: per local grain (owned, then ghosts), how many ranks hold contacts of it (>= 1)
+        self._copies = None
         self._migrate(self.owner_of(state.x))
 
     # ------------------------------------------------------------------ public
@@ -279,6 +286,14 @@ class DistributedGrainSolver:
                 raise RuntimeError("grains: the local grains changed without a new detection")
             gap = np.zeros(ci.size)
         nb = n_loc + walls.count
+        position = np.empty(n_loc, np.int64)
+        position[order] = np.arange(n_loc)
+        if detect or self._copies is None:
+            self._copies = self._count_copies(ci, cj, position, n, nb)
+        split = self._copies > 1.0  # grains whose contacts lie on several ranks
+        if split.any():  # each copy holds 1 / k of the mass (module docstring)
+            wm_loc[split] *= self._copies[split]
+            wi_loc[split] *= self._copies[split]
         B = np.empty((nb, BODY_COLUMNS[dim]))
         xs = np.empty((n_loc, dim))
         rs = np.ascontiguousarray(r[order])
@@ -287,8 +302,6 @@ class DistributedGrainSolver:
             walls.facets, walls.planes, dt, C, gap,
         )  # fmt: skip
         tolerance = self.step_tolerance(dt)
-        position = np.empty(n_loc, np.int64)
-        position[order] = np.arange(n_loc)
         ghost_pos = position[n:]
         owned_pos = position[:n]
         sweeps, exchanges, residual = self._solve(B, C, ci, cj, tolerance, owned_pos, ghost_pos)
@@ -368,6 +381,7 @@ class DistributedGrainSolver:
             raise ValueError(
                 f"impulse: {impulse.shape[1]} columns stored, {self._impulse_width} in {self.dim}D"
             )
+        self._copies = None
         mine = np.isin(key[:, 0], self.ids)
         self._key_a, self._key_b = key[mine, 0].copy(), key[mine, 1].copy()
         self._key_p = np.ascontiguousarray(impulse[mine])
@@ -515,7 +529,11 @@ class DistributedGrainSolver:
         nv = self.dim + (1 if self.dim == 2 else 3)  # velocity and rim-velocity columns
         plate, Q = np.zeros(0), np.zeros((0, 2))
         has_ghosts = comm.allreduce(ghost_pos.size) > 0
+        self._split = np.flatnonzero(self._copies[: owned_pos.size] > 1.0)
+        self._split_pos = owned_pos[self._split]
+        self._split_k = self._copies[self._split, None]
         before = B[ghost_pos, :nv].copy()
+        self._before_split = B[self._split_pos, :nv].copy()
         warm_start(B, C, ci, cj)
         if not has_ghosts:
             s, res, _, _ = iterate(B, C, ci, cj, tol, self.max_iterations, self.dim,
@@ -540,6 +558,7 @@ class DistributedGrainSolver:
                 )  # fmt: skip
                 correct = cg >= 0  # a correction that ran off is not tried again this step
             before[:] = B[ghost_pos, :nv]
+            self._before_split[:] = B[self._split_pos, :nv]
             budget = max(1, self.max_iterations - sweeps)
             if self.block_sweeps is not None:
                 budget = min(budget, self.block_sweeps)
@@ -553,10 +572,25 @@ class DistributedGrainSolver:
             if residual < tol or sweeps >= self.max_iterations:
                 return sweeps, exchanges, residual
 
+    def _count_copies(self, ci, cj, position, n_owned, nb) -> np.ndarray:
+        """(n_loc,) how many ranks hold candidate contacts of each local grain (at least 1;
+        a ghost gets its owner's count), from the contacts ``ci``, ``cj`` (body rows) and
+        ``position`` (local grain -> body row). Collective."""
+        touched = np.zeros(nb)
+        touched[ci] = 1.0
+        touched[cj] = 1.0
+        here = touched[position]
+        if self.comm.size == 1:
+            return np.maximum(here, 1.0)
+        count = here[:n_owned] + self._onto_owners(here[n_owned:, None], n_owned)[:, 0]
+        ghosts = self._plan.forward(count[self._shared, None], 1)[:, 0]
+        return np.maximum(np.concatenate([count, ghosts]), 1.0)
+
     def _accumulate(self, rows, owned_pos, ghost_pos) -> None:
         """Make per-body increments in body-row layout (nb, k) consistent over the ranks, in
         place: the ghost rows summed onto their owners, the owners' rows copied back."""
         rows[owned_pos] += self._onto_owners(rows[ghost_pos], owned_pos.size)
+        rows[self._split_pos] /= self._split_k  # the copies' mean (module docstring)
         rows[ghost_pos] = self._plan.forward(rows[owned_pos[self._shared]], rows.shape[1])
 
     def _onto_owners(self, ghost_values, n_owned):
@@ -576,6 +610,10 @@ class DistributedGrainSolver:
         returns the largest velocity change [m/s] the exchange made to a row (an owned grain's
         by the other ranks' contacts, a ghost's by its owner's)."""
         increment = self._onto_owners(B[ghost_pos, :nv] - before, owned_pos.size)
+        split, at = self._split, self._split_pos
+        if split.size:  # the copies' mean change: (own + ghosts') / k
+            local = B[at, :nv] - self._before_split
+            increment[split] = (local + increment[split]) / self._split_k - local
         B[owned_pos, :nv] += increment
         synced = self._plan.forward(B[owned_pos[self._shared], :nv], nv)
         change = max(

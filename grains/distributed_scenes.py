@@ -1,7 +1,7 @@
 """Scenes of the distributed grain solver with a known answer, shared by the tests and
 ``bench/grains_distributed.py``; each runs on the ranks of ``comm`` and returns the same dict
 on every rank. Run as ``mpiexec -n N python -m grains.distributed_scenes OUT.json [NAME ...]``
-to write those named (default: all four; ``deposit_large``: 24 x 12 grains), the tests'
+to write those named (default: all; ``deposit_large``: 24 x 12 grains), the tests'
 3-rank cases.
 
 - ``column``: a vertical column of disks on a floor, cut by horizontal rank boundaries: at rest
@@ -9,7 +9,10 @@ to write those named (default: all four; ``deposit_large``: 24 x 12 grains), the
 - ``collisions``: grains flying through each other without gravity or walls: total momentum;
 - ``crossing``: a disk sliding on a frictionless floor across a rank boundary;
 - ``deposit``: a random deposit in a box cut by vertical rank boundaries, against the serial
-  ``GrainSolver`` run of the same grains (packing fraction, coordination).
+  ``GrainSolver`` run of the same grains (packing fraction, coordination); ``deposit_ensemble``
+  the same by ensembles of realisations;
+- ``junction``: a dense bed cut into three sectors that meet inside it (grains pushed by
+  contacts on three ranks), its first step from zero impulses against the serial solve.
 """
 
 import json
@@ -18,7 +21,7 @@ import time
 
 import numpy as np
 
-from grains.config import ContactConfig, GaussSeidelConfig, GrainsConfig
+from grains.config import ContactConfig, GaussSeidelConfig, GenerationConfig, GrainsConfig
 from grains.distributed import DistributedGrainSolver
 from grains.partition import SlabPartition
 from grains.solver import GrainSolver
@@ -27,6 +30,8 @@ from grains.walls import Walls
 
 GRAVITY = 9.81
 DENSITY = 2500.0
+#: the buoyant weight over the weight of glass in ethanol (1 - 789 / 2500)
+BUOYANT_FRACTION = 1.0 - 789.0 / DENSITY
 
 
 def _config(tolerance, max_iterations=20000, friction=0.3):
@@ -144,13 +149,12 @@ def crossing(comm, steps=150, dt=1e-4, speed=1.0) -> dict:
     }
 
 
-def deposit(
-    comm, columns=16, rows=8, steps=800, dt=2e-4, block_sweeps=3, seed=3, **options
-) -> dict:
-    """``columns`` x ``rows`` disks (r 0.8-1.2 mm) dropped into a box with random velocities,
-    ranks owning vertical slabs, and the same grains stepped by the serial ``GrainSolver``:
-    packing fraction (below the mean top of the highest ``columns`` grains) and coordination
-    (contacts carrying a force per grain, times 2) of both; ``seed`` draws the grains."""
+#: the initial velocity perturbation [m/s] of an ensemble member (``deposit(jitter=k)``)
+JITTER = 1e-9
+
+
+def _deposit_grains(columns, rows, seed, jitter):
+    """Centres, radii and velocities of ``deposit``'s grains, and the box's width [m]."""
     rng = np.random.default_rng(seed)
     n = columns * rows
     width = columns * 2.5e-3
@@ -158,21 +162,51 @@ def deposit(
     x = 1.25e-3 + 2.5e-3 * idx.reshape(-1, 2) + rng.uniform(-1e-4, 1e-4, (n, 2))
     r = rng.uniform(0.8e-3, 1.2e-3, n)
     v = rng.normal(0.0, 0.05, (n, 2))
+    if jitter is not None:
+        v += JITTER * np.random.default_rng([seed, jitter]).normal(size=v.shape)
+    return x, r, v, width
+
+
+def _packing(x, r, columns, width):
+    """Solid fraction below the mean top of the highest ``columns`` grains."""
+    top = np.sort(x[:, 1] + r)[-columns:].mean()
+    return float(np.sum(np.pi * r**2) / (width * top))
+
+
+def _serial_deposit(columns, rows, steps, dt, seed, jitter) -> dict:
+    """``deposit``'s grains stepped by the serial ``GrainSolver``."""
+    x, r, v, width = _deposit_grains(columns, rows, seed, jitter)
+    state = GrainState.from_radii(x, r, DENSITY, v=v)
+    walls = Walls.box([0.0, 0.0], [width, 1.0])
+    serial = GrainSolver(state, _config(1e-6, max_iterations=5000), walls, gravity=(0.0, -GRAVITY))
+    for _ in range(steps):
+        serial.step(dt)
+    contacts = serial.contacts()
+    return {
+        "packing_fraction": _packing(state.x, state.r, columns, width),
+        "pn": contacts.pn[contacts.j >= 0],
+        "cap_hits": int(serial.cap_hits),
+    }
+
+
+def deposit(
+    comm, columns=16, rows=8, steps=800, dt=2e-4, block_sweeps=3, seed=3, jitter=None, **options
+) -> dict:
+    """``columns`` x ``rows`` disks (r 0.8-1.2 mm) dropped into a box with random velocities,
+    ranks owning vertical slabs, and the same grains stepped by the serial ``GrainSolver``:
+    packing fraction (below the mean top of the highest ``columns`` grains) and coordination
+    (contacts carrying a force per grain, times 2) of both; ``seed`` draws the grains,
+    ``jitter`` (an integer) perturbs their velocities by ``JITTER`` (another realisation of
+    the same bed)."""
+    x, r, v, width = _deposit_grains(columns, rows, seed, jitter)
+    n = x.shape[0]
     config = _config(1e-6, max_iterations=5000)
     walls = Walls.box([0.0, 0.0], [width, 1.0])
     partition = SlabPartition(0.0, width, comm.size, axis=0)
     solver = _solver(
-        comm,
-        x,
-        r,
-        v,
-        partition,
-        config,
-        walls.copy(),
-        (0.0, -GRAVITY),
-        block_sweeps=block_sweeps,
+        comm, x, r, v, partition, config, walls, (0.0, -GRAVITY), block_sweeps=block_sweeps,
         **options,
-    )
+    )  # fmt: skip
     caps, exchanges = 0, []
     start = time.perf_counter()
     for _ in range(steps):
@@ -184,37 +218,123 @@ def deposit(
     rd = np.concatenate(comm.allgather(solver.state.r))
     _, b, pn = solver.contact_impulses()
     pair_pn = np.concatenate(comm.allgather(pn[b >= 0]))
-    loaded = int(np.sum(pair_pn > 0))
-    serial_state = GrainState.from_radii(x, r, DENSITY, v=v)
-    serial = GrainSolver(serial_state, config, walls.copy(), gravity=(0.0, -GRAVITY))
-    for _ in range(steps):
-        serial.step(dt)
-    contacts = serial.contacts()
-    serial_pn = contacts.pn[contacts.j >= 0]
-    serial_loaded = int(np.sum(serial_pn > 0))
+    serial = _serial_deposit(columns, rows, steps, dt, seed, jitter)
+    serial_pn = serial["pn"]
     # contacts carrying more than 1e-3 of the mean pair force (not those at round-off)
     cut = 1e-3 * serial_pn[serial_pn > 0].mean()
-
-    def packing(xp, rp):
-        top = np.sort(xp[:, 1] + rp)[-columns:].mean()
-        return float(np.sum(np.pi * rp**2) / (width * top))
-
     return {
         "ranks": comm.size,
-        "packing_fraction": packing(xd, rd),
-        "serial_packing_fraction": packing(serial_state.x, serial_state.r),
-        "coordination": 2.0 * loaded / n,
-        "serial_coordination": 2.0 * serial_loaded / n,
+        "packing_fraction": _packing(xd, rd, columns, width),
+        "serial_packing_fraction": serial["packing_fraction"],
+        "coordination": 2.0 * int(np.sum(pair_pn > 0)) / n,
+        "serial_coordination": 2.0 * int(np.sum(serial_pn > 0)) / n,
         "coordination_above_1e-3": 2.0 * int(np.sum(pair_pn > cut)) / n,
         "serial_coordination_above_1e-3": 2.0 * int(np.sum(serial_pn > cut)) / n,
         "cap_hits": int(caps),
-        "serial_cap_hits": int(serial.cap_hits),
+        "serial_cap_hits": serial["cap_hits"],
         "mean_exchanges": float(np.mean(exchanges)),
         "wall_time": float(max(comm.allgather(elapsed))),
     }
 
 
-SCENES = {"column": column, "collisions": collisions, "crossing": crossing, "deposit": deposit}
+def deposit_ensemble(
+    comm, members=4, serial_members=8, columns=24, rows=12, steps=800, dt=2e-4, seed=3
+) -> dict:
+    """Realisations of one deposit (``deposit(jitter=k)``): the bed is chaotic (velocities
+    perturbed by 1e-9 m/s move the serial packing fraction by 0.8 % and the coordination by
+    2 %), so the distributed solver is compared with the serial one by ensemble means:
+    ``members`` distributed runs and ``serial_members`` serial ones (shared out over the
+    ranks): the means, standard deviations and each member's values."""
+    runs = [deposit(comm, columns, rows, steps, dt, seed=seed, jitter=k) for k in range(members)]
+    mine = [
+        _serial_deposit(columns, rows, steps, dt, seed, jitter=k)
+        for k in range(serial_members)
+        if k % comm.size == comm.rank
+    ]
+    n = columns * rows
+    serial = sum(comm.allgather([(s["packing_fraction"], 2.0 * int(np.sum(s["pn"] > 0)) / n)
+                                 for s in mine]), [])  # fmt: skip
+    out = {"ranks": comm.size, "members": members, "serial_members": serial_members}
+    for name, values, serial_values in (
+        ("packing_fraction", [run["packing_fraction"] for run in runs], [s[0] for s in serial]),
+        ("coordination", [run["coordination"] for run in runs], [s[1] for s in serial]),
+    ):
+        out[name] = values
+        out[f"serial_{name}"] = serial_values
+        for label, sample in (("", values), ("serial_", serial_values)):
+            out[f"{label}{name}_mean"] = float(np.mean(sample))
+            out[f"{label}{name}_std"] = float(np.std(sample, ddof=1))
+    out["cap_hits"] = [run["cap_hits"] for run in runs]
+    out["mean_exchanges"] = [run["mean_exchanges"] for run in runs]
+    return out
+
+
+class _Sectors:
+    """Owner ranks of points: equal angular sectors about ``centre`` (a triple junction there
+    on 3 ranks)."""
+
+    def __init__(self, centre, size):
+        self.centre, self.size = np.asarray(centre, np.float64), size
+
+    def __call__(self, x):
+        d = np.asarray(x) - self.centre
+        turn = (np.arctan2(d[:, 1], d[:, 0]) / (2.0 * np.pi)) % 1.0
+        return np.minimum((turn * self.size).astype(np.int64), self.size - 1)
+
+
+def junction(comm, centre=(5.0e-3, 2.0e-3), dt=1e-3, max_iterations=40000) -> dict:
+    """The fluidised-bed demo's bed (162 disks, r 0.2-0.3 mm, deposited in a 10 x 8.5 mm box)
+    under its buoyant weight (0.68 of its weight: glass in ethanol), cut into ``comm.size``
+    sectors about ``centre`` [m]; one step of ``dt`` [s] from zero impulses (the hardest:
+    9,870 serial sweeps), against the serial solve of the same step: sweeps, the largest
+    velocity difference [m/s], and the walls' impulse over the buoyant weight's."""
+    from grains.generation import deposit as make_bed
+
+    config = GrainsConfig(
+        contact=ContactConfig(friction=0.3),
+        generation=GenerationConfig(count=162, radius_min=2e-4, radius_max=3e-4, seed=2),
+        gauss_seidel=GaussSeidelConfig(tolerance=2e-6, max_iterations=max_iterations),
+    )
+    lo, hi = [0.0, 0.0], [0.01, 0.0085]
+    bed = make_bed(config, lo, hi, gravity=GRAVITY).state
+    x, r = bed.x, bed.r
+    lift = (1.0 - BUOYANT_FRACTION) * GRAVITY  # [m/s^2] the liquid's push per unit mass
+    partition = _Sectors(centre, comm.size)
+    mine = partition(x) == comm.rank
+    state = GrainState.from_radii(x[mine], r[mine], DENSITY)
+    walls = Walls.box(lo, hi, open_top=True)
+    solver = DistributedGrainSolver(
+        comm, state, np.flatnonzero(mine), config, walls.copy(), (0.0, -GRAVITY),
+        owner_of=partition,
+    )  # fmt: skip
+    with np.errstate(all="ignore"):  # (a diverging solve is reported, not raised)
+        stats = solver.step(dt, np.c_[np.zeros(state.n), lift * state.m])
+    v = np.concatenate(comm.allgather(solver.state.v))
+    ids = np.concatenate(comm.allgather(solver.ids))
+    serial_state = GrainState.from_radii(x, r, DENSITY)
+    serial = GrainSolver(serial_state, config, walls.copy(), gravity=(0.0, -GRAVITY))
+    serial_stats = serial.step(dt, np.c_[np.zeros(x.shape[0]), lift * serial_state.m])
+    buoyant = float(np.sum(serial_state.m)) * BUOYANT_FRACTION * GRAVITY * dt
+    return {
+        "ranks": comm.size,
+        "grains_on_each_rank": [int(k) for k in comm.allgather(state.n)],
+        "sweeps": int(stats.iterations),
+        "converged": bool(stats.residual < stats.tolerance),
+        "serial_sweeps": int(serial_stats.iterations),
+        "tolerance": float(stats.tolerance),
+        "largest_velocity_difference": float(np.abs(v - serial_state.v[ids]).max()),
+        "walls_over_buoyant_weight": float(-solver.wall_impulses()[:, 1].sum() / buoyant),
+    }
+
+
+SCENES = {
+    "column": column,
+    "collisions": collisions,
+    "crossing": crossing,
+    "deposit": deposit,
+    "deposit_ensemble": deposit_ensemble,
+    "junction": junction,
+}
 
 
 if __name__ == "__main__":

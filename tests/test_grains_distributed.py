@@ -46,6 +46,16 @@ def check_deposit(res):
     assert res["packing_fraction"] > 0.7  # a bed, not grains in flight
 
 
+def check_junction(res):
+    """Grains pushed by contacts on several ranks at once: summed, their copies' changes
+    overshot and diverged (to 6e108 m/s on 3 ranks); with the mass split between the copies
+    the step meets its tolerance and the serial solve's velocities."""
+    assert min(res["grains_on_each_rank"]) > 0
+    assert res["converged"]
+    assert res["largest_velocity_difference"] < 10.0 * res["tolerance"]
+    assert res["walls_over_buoyant_weight"] == pytest.approx(1.0, abs=0.01)
+
+
 @pytest.mark.mpi
 @pytest.mark.parametrize("dim", [2, 3])
 def test_a_column_across_rank_boundaries_carries_its_weight(comm, dim):
@@ -67,6 +77,11 @@ def test_a_deposit_over_ranks_packs_like_the_serial_solver(comm):
     check_deposit(scenes.deposit(comm))
 
 
+@pytest.mark.mpi
+def test_a_bed_cut_at_a_junction_meets_the_serial_solve(comm):
+    check_junction(scenes.junction(comm))
+
+
 def run_on_three_ranks(tmp_path, *names):
     res = three_ranks.run_on_three_ranks("grains.distributed_scenes", tmp_path, *names)
     assert all(r["ranks"] == 3 for r in res.values())
@@ -76,19 +91,26 @@ def run_on_three_ranks(tmp_path, *names):
 def test_three_ranks(tmp_path):
     """A rank with two neighbours (3 ranks, oversubscribed on 2 cores: slow, the answers
     hold)."""
-    res = run_on_three_ranks(tmp_path, "column", "collisions", "crossing")
+    res = run_on_three_ranks(tmp_path, "column", "collisions", "crossing", "junction")
     check_column(res["column"])
+    check_junction(res["junction"])
     check_collisions(res["collisions"], scenes.collisions(MPI.COMM_SELF))
     check_crossing(res["crossing"])
 
 
 @pytest.mark.slow
 def test_a_deposit_on_three_ranks_packs_like_the_serial_solver(tmp_path):
-    """24 x 12 grains (at 16 x 8 one contact is 0.5 % of the coordination; 3 ranks measured
-    2.0 % off there, 2 ranks up to 1.0 %). Measured: packing 0.008 % below the serial run's,
-    coordination 1.1 % below (3.139 against 3.174), 61 and 78 capped steps of 800. About 4
-    minutes."""
-    check_deposit(run_on_three_ranks(tmp_path, "deposit_large")["deposit_large"])
+    """24 x 12 grains, by ensembles: one realisation cannot tell (velocities perturbed by
+    1e-9 m/s move the serial packing fraction by up to 0.8 % and the coordination by up to
+    2.2 %). Four distributed realisations against eight serial ones: measured, packing +0.29 %
+    (0.7842 against 0.7820, serial spread 0.0026), coordination -0.67 % (3.095 against 3.116,
+    spread 0.049). About 20 minutes."""
+    res = run_on_three_ranks(tmp_path, "deposit_ensemble")["deposit_ensemble"]
+    assert min(res["packing_fraction"]) > 0.7  # beds, not grains in flight
+    assert res["packing_fraction_mean"] == pytest.approx(
+        res["serial_packing_fraction_mean"], rel=0.005
+    )
+    assert res["coordination_mean"] == pytest.approx(res["serial_coordination_mean"], rel=0.02)
 
 
 def _two_grains(comm):

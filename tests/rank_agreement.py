@@ -14,6 +14,12 @@ RANK_TOLERANCES = {
         "gas_volume_balance_error": (0, 1e-11),
         "momentum_defect": (0, 1e-14),
     },
+    "sparging": {
+        "gas_escaped": (0, 1e-18),
+        "gas_in_domain": (1e-9, 0),
+        "gas_volume_balance_error": (0, 1e-11),
+        "momentum_defect": (0, 1e-14),
+    },
     "settling": {},
     "fluidized_bed": {
         # over 10 deposits the largest differences are 0.001-0.039 W, 0.001-0.016, 2e-5-0.0023

@@ -30,6 +30,11 @@ EXPECTED = {
         ["pressure_drop", "bed_weight", "u_mf"],
     ),
     "rayleigh_taylor": ([], ["tips.png"], ["bubble_tip", "spike_tip", "heavy_phase_drift"]),
+    "sparging": (
+        [],
+        ["slices_t0.png", "gas_volumes.png", "fields.xdmf", "grains.xdmf"],
+        ["gas_volume_balance_error", "invaded_volume", "emission_points", "mean_displacement"],
+    ),
     "dam_break": ([], ["front_and_height.png"], ["front", "column_height", "water_drift"]),
     "column_collapse": (
         [],
@@ -82,7 +87,7 @@ def test_demo_runs_quick_from_the_command_line(name, quick_run):
         assert key in summary, key
     if name == "settling":
         assert summary["terminal_velocity"] > 0.5 * summary["drag_law_terminal_velocity"]
-    if name in ("air_injection", "rayleigh_taylor", "dam_break", "fluidized_bed"):
+    if name in ("air_injection", "rayleigh_taylor", "dam_break", "fluidized_bed", "sparging"):
         assert "FAILS" not in done.stdout and "holds" in done.stdout, done.stdout[-2000:]
 
 
@@ -126,6 +131,7 @@ CHECKPOINT_EVERY = {
     "settling": 15,
     "fluidized_bed": 100,
     "rayleigh_taylor": 3,
+    "sparging": 5,
     "dam_break": 5,
     "column_collapse": 1000,
 }

@@ -7,7 +7,8 @@ to ``coupling.runner.run`` (``CoupledSimulation.run(run, diagnostics=[...])``).
   stopped at their cap;
 - ``steps``: ``StepCounts``, Newton, linear and Gauss-Seidel iterations, fluid failures and the
   concentration's range;
-- ``gas``: ``GasBalance``, ``InvadedRegion``, ``EmissionPoints`` of a gas injected into a bed;
+- ``gas``: ``GasBalance``, ``InvadedRegion``, ``EmissionPoints`` (``EmissionPatches`` in
+  3D) of a gas injected into a bed;
 - ``grains``: ``GrainDisplacement``, displacements, fluidised and lifted grains;
 - ``figures``: ``Figures``, PNG snapshots at given times drawn by a function of the demo's;
 - ``interface``: ``InterfaceCurves``, curves read off the a = 0.5 interface of two fluids.
@@ -17,10 +18,12 @@ from coupling.diagnostics.base import Diagnostic, Series, StateScalars
 from coupling.diagnostics.contacts import ContactConvergence
 from coupling.diagnostics.figures import Figures
 from coupling.diagnostics.gas import (
+    EmissionPatches,
     EmissionPoints,
     GasBalance,
     InvadedRegion,
     count_runs,
+    label_patches,
     run_centres,
 )
 from coupling.diagnostics.grains import GrainDisplacement
@@ -30,6 +33,7 @@ from coupling.diagnostics.steps import StepCounts
 __all__ = [
     "ContactConvergence",
     "Diagnostic",
+    "EmissionPatches",
     "EmissionPoints",
     "Figures",
     "GasBalance",
@@ -40,5 +44,6 @@ __all__ = [
     "StateScalars",
     "StepCounts",
     "count_runs",
+    "label_patches",
     "run_centres",
 ]

@@ -29,6 +29,28 @@ def count_runs(mask: np.ndarray) -> int:
     return int(np.count_nonzero(np.diff(np.concatenate([[0], m])) == 1))
 
 
+def label_patches(mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """The patches of True in a 2D boolean array, joined through their 4 neighbours: (labels,
+    1 to k on each patch and 0 elsewhere, k)."""
+    mask = np.asarray(mask, bool)
+    big = mask.size + 1
+    labels = np.where(mask, np.arange(1, mask.size + 1).reshape(mask.shape), big)
+    while True:  # each patch takes its smallest index (as many passes as its longest path)
+        low = labels.copy()
+        low[1:] = np.minimum(low[1:], labels[:-1])
+        low[:-1] = np.minimum(low[:-1], labels[1:])
+        low[:, 1:] = np.minimum(low[:, 1:], labels[:, :-1])
+        low[:, :-1] = np.minimum(low[:, :-1], labels[:, 1:])
+        low = np.where(mask, low, big)
+        if np.array_equal(low, labels):
+            break
+        labels = low
+    roots, compact = np.unique(labels[mask], return_inverse=True)
+    out = np.zeros(mask.shape, np.int64)
+    out[mask] = compact + 1
+    return out, int(roots.size)
+
+
 def run_centres(mask: np.ndarray, xs: np.ndarray) -> list[float]:
     """The middle of each maximal run of True in ``mask``, in the units of ``xs`` (the
     abscissae of its points, increasing)."""
@@ -237,3 +259,50 @@ class EmissionPoints(Diagnostic):
         self.crossed = np.asarray(arrays["crossed"]).astype(bool)
         self.line = np.array(arrays["line"], dtype=np.float64)
         self._attach(self.fluid)
+
+
+class EmissionPatches(EmissionPoints):
+    """``EmissionPoints`` in 3D: the gas fraction sampled on a grid of ``points`` x ``points``
+    over the horizontal plane 2 cells above the initial bed surface (at most half-way to the
+    top); each patch of grid points above ``gas_fraction`` (joined through their 4
+    neighbours, ``label_patches``) is one place where gas leaves the bed. The summary's
+    ``emission_xz`` and ``emission_xz_final`` are the patches' centroids (x, z) (m), the
+    counts as ``EmissionPoints``'s. Collective."""
+
+    name = "emission_points"
+
+    def __init__(self, gas_fraction: float, points: int = 40):
+        super().__init__(gas_fraction, points * points)
+        self.side = points
+
+    def start(self, sim, run) -> None:
+        bed_top = bed_surface(sim)
+        lo, hi = sim.scene.mesh.lower, sim.scene.mesh.upper
+        n = self.side
+        xs = lo[0] + (np.arange(n) + 0.5) * (hi[0] - lo[0]) / n
+        zs = lo[2] + (np.arange(n) + 0.5) * (hi[2] - lo[2]) / n
+        y_plane = min(bed_top + 2 * sim.scene.mesh.cell_size, 0.5 * (bed_top + hi[1]))
+        xx, zz = np.meshgrid(xs, zs, indexing="ij")
+        self.line = np.column_stack([xx.ravel(), np.full(xx.size, y_plane), zz.ravel()])
+        self._attach(sim.fluid)
+
+    def _patches(self, mask: np.ndarray) -> tuple[int, list[list[float]]]:
+        labels, count = label_patches(mask.reshape(self.side, self.side))
+        flat = labels.ravel()
+        centres = [self.line[flat == k][:, [0, 2]].mean(axis=0).tolist()
+                   for k in range(1, count + 1)]  # fmt: skip
+        return count, centres
+
+    def values(self, sim) -> dict[str, float]:
+        return {"emission_now": self._patches(self.emitting())[0]}
+
+    def summary(self, sim) -> dict:
+        ever, ever_xz = self._patches(self.crossed)
+        now, now_xz = self._patches(self.emitting())
+        return {
+            "emission_points": ever,
+            "emission_points_final": now,
+            "emission_xz": ever_xz,
+            "emission_xz_final": now_xz,
+            "emission_gas_fraction": self.gas_fraction,
+        }

@@ -547,6 +547,19 @@ class FluidSolver:
             pc.setType(PETSc.PC.Type.PYTHON)
             pc.setPythonContext(self.factorisation)
 
+    def _residual_facet_degree(self, tag: int) -> int:
+        """The quadrature degree of the residual's integral over the facets tagged ``tag``
+        with no quadrature of its own: UFL sums the terms of one measure and estimates the
+        degree of the sum."""
+        from ufl.algorithms import estimate_total_polynomial_degree
+
+        parts = [
+            integral.integrand()
+            for integral in residual(self.terms).integrals_by_type("exterior_facet")
+            if integral.subdomain_id() == tag and "quadrature_degree" not in integral.metadata()
+        ]
+        return estimate_total_polynomial_degree(sum(parts)) if parts else 2
+
     def _build_diagnostics(self):
         mesh, cfg = self.mesh, self.config
         dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 2})
@@ -561,8 +574,14 @@ class FluidSolver:
             forms = {"volume": dolfinx.fem.form(vn * ds)}
             if cfg.two_fluids:
                 a_in = self.boundary.inflow_concentration.get(name, a)
+                # the residual's quadrature on this boundary: the upwinded flux is not a
+                # polynomial, and its integral must be the one the concentration equation
+                # balances (degree 2 against the residual's 3 or more: a gas balance defect of
+                # 4.7e-6 once gas left a 3D column, 1e-13 before)
+                degree = self._residual_facet_degree(self.domain.tag(name))
                 forms["phase"] = dolfinx.fem.form(
-                    (a * 0.5 * (vn + abs(vn)) + a_in * 0.5 * (vn - abs(vn))) * ds
+                    (a * 0.5 * (vn + abs(vn)) + a_in * 0.5 * (vn - abs(vn)))
+                    * ds(metadata={"quadrature_degree": degree})
                 )
             self._form_rates[name] = forms
         V_dg = dolfinx.fem.functionspace(mesh, ("DG", 0))

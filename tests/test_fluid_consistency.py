@@ -1,5 +1,7 @@
 """Consistency (a = 1 stays 1 whatever phi does) and the volume and phase balances."""
 
+import dataclasses
+
 import dolfinx
 import numpy as np
 import pytest
@@ -95,3 +97,28 @@ def test_volume_and_phase_balance_with_inlet_and_outlet():
     assert max(volume_errors) < 1e-9
     assert max(phase_errors) < 1e-9
     assert a_range[0] < 0.99  # air did enter
+
+
+@pytest.mark.mpi
+def test_the_gas_balance_holds_while_gas_leaves_through_the_outlet():
+    """Air fills the channel's top quarter and leaves through the outlet (air where it flows
+    in): the upwinded phase flux is not a polynomial there, and its integral must use the
+    residual's quadrature. Measured: 5.7e-10 of Q (the Newton tolerance); with the flux at
+    its own estimated degree (2 against the residual's 3), 7.8e-5."""
+    config = _config(initial="y < 0.075", inlet_phase="air")
+    boundaries = dict(config.boundaries)
+    boundaries["top"] = BoundaryCondition("outlet", pressure=0.0, phase="air")
+    solver = FluidSolver(_channel(16), dataclasses.replace(config, boundaries=boundaries),
+                         porosity=0.5)  # fmt: skip
+    dt = 5e-3
+    errors, escaped = [], []
+    for _ in range(20):
+        gas0 = solver.integral_phi() - solver.integral_aphi()
+        solver.step(dt)
+        rates = solver.boundary_rates()
+        gas_out = sum(r["volume"] - r["phase"] for r in rates.values())
+        gas = solver.integral_phi() - solver.integral_aphi()
+        errors.append(abs((gas - gas0) / dt + gas_out) / Q)
+        escaped.append((rates["top"]["volume"] - rates["top"]["phase"]) / Q)
+    assert min(escaped) > 0.5  # gas left at every step
+    assert max(errors) < 1e-8

@@ -451,6 +451,17 @@ class CoupledSimulation:
             return np.concatenate(self.comm.allgather(np.asarray(values)))
         return values
 
+    def grains_on_root(self, *arrays) -> tuple:
+        """Per-grain ``arrays`` of every grain for a figure: with distributed grains gathered
+        onto rank 0 (None on the other ranks; the snapshot files never gather the bed), with
+        replicated ones as they are. Collective there."""
+        if not self.distributed or self.comm.size == 1:
+            return arrays
+        gathered = [self.comm.gather(np.asarray(a), root=0) for a in arrays]
+        if self.comm.rank != 0:
+            return (None,) * len(arrays)
+        return tuple(np.concatenate(parts) for parts in gathered)
+
     def grain_max(self, value: float) -> float:
         """The largest over all grains of a per-rank maximum (``grain_sum``'s rule)."""
         if self.distributed and self.comm.size > 1:

@@ -547,18 +547,17 @@ class FluidSolver:
             pc.setType(PETSc.PC.Type.PYTHON)
             pc.setPythonContext(self.factorisation)
 
-    def _residual_facet_degree(self, tag: int) -> int:
-        """The quadrature degree of the residual's integral over the facets tagged ``tag``
-        with no quadrature of its own: UFL sums the terms of one measure and estimates the
+    def _residual_facet_degrees(self) -> dict:
+        """The quadrature degree of the residual's integral over each facet tag whose terms
+        have no quadrature of their own: UFL sums the terms of one measure and estimates the
         degree of the sum."""
         from ufl.algorithms import estimate_total_polynomial_degree
 
-        parts = [
-            integral.integrand()
-            for integral in residual(self.terms).integrals_by_type("exterior_facet")
-            if integral.subdomain_id() == tag and "quadrature_degree" not in integral.metadata()
-        ]
-        return estimate_total_polynomial_degree(sum(parts)) if parts else 2
+        parts: dict = {}
+        for integral in residual(self.terms).integrals_by_type("exterior_facet"):
+            if "quadrature_degree" not in integral.metadata():
+                parts.setdefault(integral.subdomain_id(), []).append(integral.integrand())
+        return {tag: estimate_total_polynomial_degree(sum(terms)) for tag, terms in parts.items()}
 
     def _build_diagnostics(self):
         mesh, cfg = self.mesh, self.config
@@ -568,6 +567,7 @@ class FluidSolver:
         self._form_phi = dolfinx.fem.form(self.phi * dx)
         self._form_aphi = dolfinx.fem.form(a * self.phi * dx) if cfg.two_fluids else None
         self._form_rates = {}
+        degrees = self._residual_facet_degrees() if cfg.two_fluids else {}
         for name in self.domain.boundaries:
             ds = self.domain.ds(name)
             vn = ufl.dot(v, n)
@@ -578,7 +578,7 @@ class FluidSolver:
                 # polynomial, and its integral must be the one the concentration equation
                 # balances (degree 2 against the residual's 3 or more: a gas balance defect of
                 # 4.7e-6 once gas left a 3D column, 1e-13 before)
-                degree = self._residual_facet_degree(self.domain.tag(name))
+                degree = degrees.get(self.domain.tag(name), 2)
                 forms["phase"] = dolfinx.fem.form(
                     (a * 0.5 * (vn + abs(vn)) + a_in * 0.5 * (vn - abs(vn)))
                     * ds(metadata={"quadrature_degree": degree})

@@ -210,13 +210,19 @@ class EmissionPoints(Diagnostic):
         self.crossed = np.zeros(points, dtype=bool)
         self.fluid = None
 
-    def start(self, sim, run) -> None:
+    @staticmethod
+    def sampling_height(sim) -> float:
+        """The sampled level, m: 2 cells above the bed's surface, at most half-way to the top."""
         bed_top = bed_surface(sim)
+        return min(
+            bed_top + 2 * sim.scene.mesh.cell_size, 0.5 * (bed_top + sim.scene.mesh.upper[1])
+        )
+
+    def start(self, sim, run) -> None:
         lo, hi = sim.scene.mesh.lower, sim.scene.mesh.upper
         n = self.points
         xs = lo[0] + (np.arange(n) + 0.5) * (hi[0] - lo[0]) / n
-        y_line = min(bed_top + 2 * sim.scene.mesh.cell_size, 0.5 * (bed_top + hi[1]))
-        self.line = np.column_stack([xs, np.full(n, y_line)])
+        self.line = np.column_stack([xs, np.full(n, self.sampling_height(sim))])
         self._attach(sim.fluid)
 
     def _attach(self, fluid) -> None:
@@ -276,14 +282,13 @@ class EmissionPatches(EmissionPoints):
         self.side = points
 
     def start(self, sim, run) -> None:
-        bed_top = bed_surface(sim)
         lo, hi = sim.scene.mesh.lower, sim.scene.mesh.upper
         n = self.side
         xs = lo[0] + (np.arange(n) + 0.5) * (hi[0] - lo[0]) / n
         zs = lo[2] + (np.arange(n) + 0.5) * (hi[2] - lo[2]) / n
-        y_plane = min(bed_top + 2 * sim.scene.mesh.cell_size, 0.5 * (bed_top + hi[1]))
         xx, zz = np.meshgrid(xs, zs, indexing="ij")
-        self.line = np.column_stack([xx.ravel(), np.full(xx.size, y_plane), zz.ravel()])
+        height = np.full(xx.size, self.sampling_height(sim))
+        self.line = np.column_stack([xx.ravel(), height, zz.ravel()])
         self._attach(sim.fluid)
 
     def _patches(self, mask: np.ndarray) -> tuple[int, list[list[float]]]:

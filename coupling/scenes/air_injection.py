@@ -431,18 +431,6 @@ def _gather_triangles(fluid):
     return np.concatenate(tris), np.concatenate(gases)
 
 
-def _drawn_grains(sim, x=None, r=None):
-    """Every grain's centre and radius (``x``, ``r``: per-grain arrays other than the state's)
-    for a figure: with distributed grains gathered onto rank 0 (three numbers a grain; the
-    snapshot files never gather the bed). Collective."""
-    x = sim.state.x if x is None else x
-    r = sim.state.r if r is None else r
-    if not sim.distributed or sim.comm.size == 1:
-        return x, r
-    xs, rs = sim.comm.gather(x, root=0), sim.comm.gather(r, root=0)
-    return (np.concatenate(xs), np.concatenate(rs)) if sim.comm.rank == 0 else (None, None)
-
-
 def _draw_gas_and_grains(ax, tri, gas, grains):
     """The gas fraction 1 - a as a colour map on the mesh's triangles ``tri`` (n, 3, 2) and the
     grains (centres, radii) as disks at their true size; returns the colour map's image."""
@@ -470,7 +458,7 @@ def snapshot(run, sim, label: str, bed_top: float, name: str = "snapshot") -> No
     dotted; saved through ``run`` as ``<name>_<label>.png``. Collective."""
     case = sim.scene.case
     tri, gas = _gather_triangles(sim.fluid)
-    grains = _drawn_grains(sim)
+    grains = sim.grains_on_root(sim.state.x, sim.state.r)
     if run.comm.rank != 0:
         return
     import matplotlib.pyplot as plt
@@ -510,8 +498,8 @@ def surface_figure(run, sim, emission, displacement, bed_top: float) -> None:
     does at the end); saved as ``bed_surface.png``. Collective."""
     tri, gas = _gather_triangles(sim.fluid)
     emitted = emission.summary(sim)  # collective
-    grains = _drawn_grains(sim)
-    start = _drawn_grains(sim, displacement.x0, displacement.r0)
+    grains = sim.grains_on_root(sim.state.x, sim.state.r)
+    start = sim.grains_on_root(displacement.x0, displacement.r0)
     column = 4.0 * sim.grain_mean(displacement.r0)
     if run.comm.rank != 0:
         return

@@ -225,21 +225,12 @@ def vertical_slice(sim, axis: int, points: int = 120):
     return us, ys, gas.reshape(uu.shape)
 
 
-def _every_grain(sim):
-    """Every grain's centre and radius on rank 0 (gathered when distributed). Collective."""
-    x, r = sim.state.x, sim.state.r
-    if not sim.distributed or sim.comm.size == 1:
-        return x, r
-    xs, rs = sim.comm.gather(x, root=0), sim.comm.gather(r, root=0)
-    return (np.concatenate(xs), np.concatenate(rs)) if sim.comm.rank == 0 else (None, None)
-
-
 def slices(run, sim, label: str, bed_top: float) -> None:
     """The gas fraction on the two vertical mid-planes (x-y and z-y) with the grains they cut,
     drawn at their cut radius sqrt(r^2 - d^2), and the initial bed surface ``bed_top`` (m)
     dotted; saved through ``run`` as ``slices_<label>.png``. Collective."""
     cuts = [vertical_slice(sim, axis) for axis in (2, 0)]
-    x, r = _every_grain(sim)
+    x, r = sim.grains_on_root(sim.state.x, sim.state.r)
     if run.comm.rank != 0:
         return
     import matplotlib.pyplot as plt

@@ -52,6 +52,7 @@ import ufl
 from mpi4py import MPI
 
 from fluid.jit import JIT_OPTIONS
+from fluid.petsc_objects import HoldsPETScObjects
 
 #: the concentration change across a node's cells below which its normal is left at zero
 FLAT = 1e-6
@@ -130,10 +131,12 @@ class InterfaceCurvature:
         self.curvature.x.scatter_forward()
 
 
-class _Smoother:
+class _Smoother(HoldsPETScObjects):
     """a~ with (a~, N) + ((c h_K)^2 grad a~, grad N) = (a_n, N), the first and last products
     lumped: a Helmholtz filter of width c cells (h_K the cell's diameter over sqrt(2)), by CG +
     Jacobi on a matrix assembled once."""
+
+    petsc_objects = ("_ksp", "_matrix", "_rhs")
 
     def __init__(self, mesh, a_n, cells: float, dx):
         import dolfinx.fem.petsc

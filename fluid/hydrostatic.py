@@ -22,9 +22,13 @@ import numpy as np
 import ufl
 from petsc4py import PETSc
 
+from fluid.petsc_objects import HoldsPETScObjects
 
-class HydrostaticPressure:
+
+class HydrostaticPressure(HoldsPETScObjects):
     """p_h in P2 (and its P1 interpolant) from the density of a given concentration field."""
+
+    petsc_objects = ("_ksp", "_A", "_b")
 
     def __init__(self, mesh, mixture, concentration, gravity, reference_point):
         self.P2 = dolfinx.fem.functionspace(mesh, ("Lagrange", 2))
@@ -62,7 +66,3 @@ class HydrostaticPressure:
         dolfinx.fem.petsc.set_bc(b, self._bcs)
         self._ksp.solve(b, self.p_h.x.petsc_vec)
         self.p_h.x.scatter_forward()
-
-    def destroy(self) -> None:
-        for obj in (self._ksp, self._A, self._b):
-            obj.destroy()

@@ -13,6 +13,8 @@ import numba
 import numpy as np
 from petsc4py import PETSc
 
+from fluid.petsc_objects import HoldsPETScObjects
+
 
 @numba.njit(cache=True)
 def changed_nodes(row_ptr, columns, values, base, threshold, first_row, block, layers=1):
@@ -48,16 +50,18 @@ def changed_nodes(row_ptr, columns, values, base, threshold, first_row, block, l
     return marked
 
 
-class LocalSolve:
+class LocalSolve(HoldsPETScObjects):
     """y += P S^-1 P^T (x - J y): S the Jacobian ``operator`` on the owned nodes ``nodes``
     (global node numbers, block size ``block``), factorised by ``solver`` (a PETSc
     MatSolverType) under the options prefix ``fluid_local_``."""
+
+    petsc_objects = ("_scatter", "ksp", "_sub", "rows", "_residual", "_part", "_update")
 
     def __init__(self, operator, nodes: np.ndarray, block: int, solver: str):
         comm = operator.getComm()
         self.operator = operator
         self.rows = PETSc.IS().createBlock(block, nodes.astype(PETSc.IntType), comm=comm)
-        sub = operator.createSubMatrix(self.rows, self.rows)
+        self._sub = sub = operator.createSubMatrix(self.rows, self.rows)
         self.ksp = PETSc.KSP().create(comm)
         self.ksp.setOptionsPrefix("fluid_local_")
         self.ksp.setType(PETSc.KSP.Type.PREONLY)

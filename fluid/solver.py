@@ -27,6 +27,7 @@ from fluid.jit import JIT_OPTIONS
 from fluid.mixture import MixtureLaw
 from fluid.options import apply_options, clear_options, default_options, fieldsplit_sets
 from fluid.packing import CoefficientPacker
+from fluid.petsc_objects import HoldsPETScObjects
 from fluid.stabilisation import advective_rate
 
 log = logging.getLogger(__name__)
@@ -117,7 +118,7 @@ def _state_spaces(mesh, two_fluids: bool):
     return W, spaces, maps
 
 
-class LaggedFactorisation:
+class LaggedFactorisation(HoldsPETScObjects):
     """The preconditioner of ``linear = "lagged_lu"``: a MUMPS LU of a copy of the Jacobian,
     kept over Newton iterations and time steps, each solve with it followed (``ilu``) by one
     correction with an ILU(0) of the current Jacobian (a petsc4py ``python`` PC context).
@@ -151,6 +152,8 @@ class LaggedFactorisation:
     Options prefixes: ``fluid_lu_`` (the LU), ``fluid_ilu_`` (the ILU correction),
     ``fluid_local_`` (the local solve).
     """
+
+    petsc_objects = ("correction", "ksp", "matrix", "_residual", "_update")
 
     RATE_CHANGE = 0.1
     LOCAL_RTOL_SCALE = 0.1
@@ -298,7 +301,7 @@ class StepStats:
     solve_s: float
 
 
-class FluidSolver:
+class FluidSolver(HoldsPETScObjects):
     """The stabilised porous two-fluid Navier-Stokes (+ concentration) solver.
 
     Args:
@@ -320,6 +323,8 @@ class FluidSolver:
             ``grain_pressure_force = "load"``).
     Outputs: ``v``, ``p``, ``a`` (None with one fluid), updated after every step; ``t``, s.
     """
+
+    petsc_objects = ("jacobian_matrix",)
 
     def __init__(self, domain, config: FluidConfig, *, porosity=None, sources=None):
         self.domain, self.config = domain, config

@@ -11,9 +11,13 @@ figures are the slowest rank's milliseconds a step by timer (contacts, coupling,
 grains each rank holds, its largest resident memory and the bytes of its grain arrays.
 
     python bench/coupled_distributed.py [--steps N] [--warmup W] [--ranks 1,2] [--rounds R]
-                                        [--radius-scale S] [--quick] [--out FILE.json]
+                                        [--radius-scale S] [--scene depot|paper] [--quick]
+                                        [--out FILE.json]
 
 ``--radius-scale 0.5`` halves the disks' radius: four times as many (9,600) in the same layer.
+``--scene paper``: the paper's scene instead (``paper_bed``: 82,865 disks in a 40 x 60 mm cell,
+the bed over its bottom 20 mm; with distributed grains the mesh is cut to share out cells and
+grains, ``coupling.balance_grains``).
 
 The rank counts alternate over ``--rounds`` rounds, each run after ``--pause`` seconds idle,
 and the ratios are of the medians. The machine's load before each run is recorded: on 2 cores
@@ -71,12 +75,40 @@ def wide_depot(distributed: bool, radius_scale: float = 1.0):
     return replace(scene, mesh=mesh, coupling=coupling), state
 
 
-def measure(distributed: bool, steps: int, warmup: int, radius_scale: float = 1.0) -> dict:
-    """One run of the wide depot on the ranks of COMM_WORLD. Collective."""
+def paper_bed(distributed: bool):
+    """The air injection's ``paper`` preset (82,865 disks of 0.0495 mm +-10 % in a 40 x 60 mm
+    cell of ethanol, 1 mm cells, 200 sweeps a step at most) with its bed seated one grain at a
+    time (``grains.sequential.place``) and not settled: every step meets the contacts' cap,
+    as the preset's own runs do (docs/performance.md), so each step costs the cap's sweeps."""
+    import numpy as np
+
+    from coupling.scenes.air_injection import Case, build_scene
+    from grains.generation import draw_radii
+    from grains.sequential import place
+    from grains.state import GrainState
+
+    scene = build_scene(Case(preset="paper"), quick=False)
+    gen = scene.grains.generation
+    rng = np.random.default_rng(gen.seed)
+    radii = draw_radii(gen, rng)
+    x, _ = place(radii, rng.random(radii.size), 0.0, scene.mesh.size[0], 0.0)
+    density = scene.grains.materials[0].density
+    state = GrainState.from_radii(x, radii, density)
+    coupling = replace(scene.coupling, distributed_grains=distributed)
+    return replace(scene, coupling=coupling), state
+
+
+def measure(
+    distributed: bool, steps: int, warmup: int, radius_scale: float = 1.0, scene_name="depot"
+) -> dict:
+    """One run of the wide depot (or the paper bed) on the ranks of COMM_WORLD. Collective."""
     from coupling.coupled import CoupledSimulation
 
     comm = MPI.COMM_WORLD
-    scene, state = wide_depot(distributed, radius_scale)
+    if scene_name == "paper":
+        scene, state = paper_bed(distributed)
+    else:
+        scene, state = wide_depot(distributed, radius_scale)
     sim = CoupledSimulation(scene, comm, grains=state).initialise()
     for _ in range(warmup):
         sim.step()
@@ -120,11 +152,12 @@ def measure(distributed: bool, steps: int, warmup: int, radius_scale: float = 1.
     }
 
 
-def ranks_main(steps: int, warmup: int, out: str, radius_scale: float) -> None:
-    """Inside mpiexec: replicated, then distributed; rank 0 writes ``out``."""
-    runs = [measure(distributed, steps, warmup, radius_scale) for distributed in (False, True)]
+def ranks_main(steps: int, warmup: int, out: str, radius_scale: float, scene: str,
+               distributed: bool) -> None:  # fmt: skip
+    """Inside mpiexec: one run, replicated or distributed grains; rank 0 writes ``out``."""
+    run = measure(distributed, steps, warmup, radius_scale, scene)
     if MPI.COMM_WORLD.rank == 0:
-        Path(out).write_text(json.dumps({"ranks": MPI.COMM_WORLD.size, "runs": runs}))
+        Path(out).write_text(json.dumps({"ranks": MPI.COMM_WORLD.size, "runs": [run]}))
 
 
 def main(argv=None) -> None:
@@ -136,16 +169,22 @@ def main(argv=None) -> None:
     p.add_argument("--pause", type=float, default=30.0, help="s of idle before each run")
     p.add_argument("--quick", action="store_true", help="5 steps after 2")
     p.add_argument("--radius-scale", type=float, default=1.0, help="of the disks' radius")
+    p.add_argument("--scene", choices=("depot", "paper"), default="depot")
     p.add_argument("--out", default=None)
     p.add_argument("--inside", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--distributed", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     steps, warmup = (5, 2) if args.quick else (args.steps, args.warmup)
     if args.inside:
-        ranks_main(steps, warmup, args.inside, args.radius_scale)
+        ranks_main(steps, warmup, args.inside, args.radius_scale, args.scene, args.distributed)
         return
     mpiexec = Path(sys.executable).parent / "mpiexec"
     record = run_header("coupled_distributed", args.quick)
-    record |= {"scene": "depot (bench/coupled_step.py) in a 0.6 x 0.4 m box", "steps": steps}
+    scenes = {
+        "depot": "depot (bench/coupled_step.py) in a 0.6 x 0.4 m box",
+        "paper": "the air injection's paper preset, its bed seated and not settled",
+    }
+    record |= {"scene": scenes[args.scene], "steps": steps}
     record["radius_scale"] = args.radius_scale
     record["warmup"] = warmup
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PMI", "MPI", "HYDRA"))}
@@ -154,20 +193,37 @@ def main(argv=None) -> None:
     counts = [int(n) for n in args.ranks.split(",")]
     for _ in range(1 if args.quick else args.rounds):
         for ranks in counts:
-            time.sleep(0.0 if args.quick else args.pause)  # (the load average lags the runs)
-            load = os.getloadavg()[0]
-            inside = HERE / "results" / "quick" / f".coupled_distributed_{ranks}.json"
-            inside.parent.mkdir(parents=True, exist_ok=True)
-            command = [str(mpiexec), "-n", str(ranks), sys.executable, __file__, "--inside",
-                       str(inside), "--steps", str(steps), "--warmup", str(warmup),
-                       "--radius-scale", str(args.radius_scale)]  # fmt: skip
-            subprocess.run(command, check=True, env=env, cwd=HERE.parent)
-            run = json.loads(inside.read_text())
-            inside.unlink()
-            results.append(run | {"load_before": load})
-            for r in run["runs"]:
+            entry = {"ranks": ranks, "runs": [], "load_before": []}
+            for distributed in (False, True):  # each in its own processes (their peak memory)
+                time.sleep(0.0 if args.quick else args.pause)  # (the load average lags the runs)
+                entry["load_before"].append(os.getloadavg()[0])
+                inside = HERE / "results" / "quick" / f".coupled_distributed_{ranks}.json"
+                inside.parent.mkdir(parents=True, exist_ok=True)
+                command = [
+                    str(mpiexec),
+                    "-n",
+                    str(ranks),
+                    sys.executable,
+                    __file__,
+                    "--inside",
+                    str(inside),
+                    "--steps",
+                    str(steps),
+                    "--warmup",
+                    str(warmup),
+                    "--radius-scale",
+                    str(args.radius_scale),
+                    "--scene",
+                    args.scene,
+                ]
+                command += ["--distributed"] if distributed else []  # fmt: skip
+                subprocess.run(command, check=True, env=env, cwd=HERE.parent)
+                [r] = json.loads(inside.read_text())["runs"]
+                inside.unlink()
+                entry["runs"].append(r)
                 mode = "distributed" if r["distributed"] else "replicated"
                 print(ranks, mode, {k: round(v, 2) for k, v in r["ms_per_step"].items()})
+            results.append(entry)
     record["results"] = results
     medians = {}
     for ranks in counts:

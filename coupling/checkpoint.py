@@ -363,6 +363,16 @@ def read_metadata(path: str | Path, comm: MPI.Comm = MPI.COMM_WORLD) -> dict[str
     return comm.bcast(_on_root(comm, read), root=ROOT)
 
 
+def read_array_on_root(path: str | Path, name: str, comm: MPI.Comm) -> np.ndarray | None:
+    """The stored array ``name`` of the checkpoint at ``path``, read on rank 0 only (None on
+    the other ranks): a whole bed's rows without copying them to every rank."""
+    path = Path(path)
+    if comm.rank != ROOT:
+        return None
+    with _open(path) as h5:
+        return h5["arrays"][name][...]
+
+
 def _read_fields(h5, path: Path, parts: list[dict], shapes: dict[str, int]):
     """The stored nodal values of the fields named in ``shapes`` (after checking the mesh), and
     the input node ids of their rows."""

@@ -79,6 +79,11 @@ class CouplingConfig:
             drag and the exchange are computed for its own grains (docs/parallel.md). False:
             every rank holds every grain. Not yet with plate friction, remeshing or
             checkpoints.
+        balance_grains: with distributed grains on more than one rank, the mesh is cut by
+            planes so that each rank holds its share of the cells and of the grains (a
+            recursive coordinate bisection of the cells' centroids and the initial grains'
+            centres, ``meshes.partition``). False: DOLFINx's graph partition, which balances
+            the cells alone (a bed at the bottom of a tall cell then lies on one rank).
     """
 
     drag_law: DragLaw = "di_felice"
@@ -99,12 +104,13 @@ class CouplingConfig:
     undisturbed_velocity: bool = False
     self_disturbance_width: float | None = None
     distributed_grains: bool = False
+    balance_grains: bool = True
 
     def __post_init__(self):
         width = self.self_disturbance_width
         for name in ("porosity_redistribution", "implicit_drag", "two_way", "remove_outside",
                      "exact_exchange", "dense_relaxation", "grain_response",
-                     "undisturbed_velocity", "distributed_grains"):  # fmt: skip
+                     "undisturbed_velocity", "distributed_grains", "balance_grains"):  # fmt: skip
             check(name, isinstance(getattr(self, name), bool), "true or false", getattr(self, name))
         check("drag_law", self.drag_law in DRAG_LAWS, f"one of {sorted(DRAG_LAWS)}", self.drag_law)
         check("pressure_response", self.pressure_response in PRESSURE_RESPONSES,

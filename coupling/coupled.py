@@ -121,6 +121,10 @@ class CoupledSimulation:
         self.remesh_log: list[dict] = []
         #: the ``extra`` arrays of the checkpoint this simulation was restored from
         self.restored_extra: dict = {}
+        #: what the mesh's partition is made from with balanced distributed grains: "cuts"
+        #: (``meshes.Domain.cuts`` to repeat) or "balance" (point sets); empty: the initial
+        #: grains (``coupling.balance_grains``)
+        self.mesh_partition: dict = {}
 
     # ------------------------------------------------------------------ building
     def initialise(self) -> "CoupledSimulation":
@@ -162,9 +166,24 @@ class CoupledSimulation:
         return self.fluid is not None and self.state is not None
 
     def _build_mesh(self):
+        """The scene's mesh; with balanced distributed grains (``coupling.balance_grains``)
+        cut to share out the cells and the initial grains, or by the cuts of the partition
+        that ``mesh_partition`` holds (a checkpoint's, or other grains to share out)."""
         from meshes import build_mesh
 
-        self.domain = build_mesh(self.scene.mesh, self.comm)
+        cuts = balance = None
+        if self.balances_grains:
+            cuts, balance = self.mesh_partition.get("cuts"), self.mesh_partition.get("balance")
+            if cuts is None and balance is None:
+                if self._initial_grains is None:
+                    self._initial_grains = build.generate_grains(self.scene, self.comm)
+                balance = [self._initial_grains.x]
+        self.domain = build_mesh(self.scene.mesh, self.comm, balance=balance, cuts=cuts)
+
+    @property
+    def balances_grains(self) -> bool:
+        """The mesh partition shares out the grains (``coupling.balance_grains``)."""
+        return self.distributed and self.comm.size > 1 and self.config.balance_grains
 
     def _build_fluid(self):
         self.fluid = build.fluid_solver(self.scene, self.domain)

@@ -85,6 +85,7 @@ def write(sim, path, extra: dict[str, np.ndarray] | None = None):
         metadata["distributed"] = {
             "grain_counts": sim.comm.allgather(sim.state.n),
             "migrated_total": sim.migrated_total,
+            "mesh_cuts": sim.domain.cuts,
         }
         metadata["distributed"]["list_counts"] = {
             name: sim.comm.allgather(len(value))

@@ -133,21 +133,40 @@ def remesh(sim) -> dict:
     return record
 
 
+def stored_partition(sim, path, metadata: dict) -> dict:
+    """How to cut the mesh of a restart with balanced distributed grains: the checkpoint's
+    cuts on as many ranks as wrote it (each rank then holds its own grains again), else the
+    stored grains' centres to share out (read on rank 0, the one that partitions)."""
+    from coupling.checkpoint import read_array_on_root
+
+    stored = metadata.get("distributed") or {}
+    cuts = stored.get("mesh_cuts")
+    if cuts is not None and len(stored.get("grain_counts", ())) == sim.comm.size:
+        return {"cuts": [(int(axis), float(plane)) for axis, plane in cuts]}
+    if "distributed" not in metadata:
+        return {"balance": []}  # (refused by the restore: replicated grains' checkpoint)
+    x = read_array_on_root(path, "grains.x", sim.comm)
+    return {"balance": [x if x is not None else np.zeros((0, sim.dim))]}
+
+
 def restore_mesh(sim, path) -> None:
     """Before a restore: the mesh of the checkpoint at ``path`` (the scene's, or after a remesh
     the stored one, ``checkpoint.read_domain``) with a fluid on it; an initialised simulation
     on another mesh rebuilds its fluid and the coupling's mesh objects."""
     from coupling.checkpoint import read_domain, read_metadata
 
-    remeshed = False
+    remeshed, metadata = False, {}
     if sim.scene.mesh is not None:
-        remeshed = int(read_metadata(path, sim.comm).get("remeshes", 0)) > 0
+        metadata = read_metadata(path, sim.comm)
+        remeshed = int(metadata.get("remeshes", 0)) > 0
     if sim.initialised and not remeshed and sim.remeshes == 0:
         return  # the scene's mesh, already built on
     if remeshed:
         with sim.timer("initialise/mesh"):
             sim.domain = read_domain(path, sim.comm)
     else:
+        if sim.balances_grains and not sim.mesh_partition:
+            sim.mesh_partition = stored_partition(sim, path, metadata)
         sim.build(("mesh",))
     sim.build(("fluid",))
     if sim.initialised and sim.coupled:

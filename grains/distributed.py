@@ -12,20 +12,22 @@ ghost copies of its neighbours' grains (``grains.partition``). One step:
    its exchange plan are kept from step to step (the last impulses the warm start) until, on
    some rank, a grain or wall may have moved alert / 2 since their detection, or grains
    arrived, left or were dropped (the serial solver's rule, one reduction a step);
-4. the contacts, by blocks: each rank runs ``block_sweeps`` sweeps of Gauss-Seidel on its own
-   contacts (``grains.gauss_seidel``, the serial iteration with its local normal correction),
-   which moves its ghost copies too; then the ghosts' velocity changes are summed onto their
-   owners and the owners' velocities copied back to the ghosts (the non-linear block
+4. the contacts, by blocks: each rank runs the serial iteration's rounds on its own contacts
+   (``grains.gauss_seidel``: a full sweep, the loaded contacts' local normal correction, up to
+   20 sweeps over the loaded contacts), which move its ghost copies too, and stops for an
+   exchange after the full sweep and after every ``block_sweeps`` of the others: the ghosts'
+   velocity changes are summed onto their owners and the owners' velocities copied back to
+   the ghosts (the non-linear block
    Gauss-Seidel of Preclik and Rüde, Comput. Part. Mech. 2 (2015) 173; Shojaaee et al.,
    J. Comput. Phys. 2012). A grain whose contacts lie on k > 1 ranks is split in mass
    between its copies (each has 1 / k of its mass and inertia) and the exchange gives it the
    copies' mean change, so that the ranks' simultaneous pushes add up to one consistent
    update (the mass splitting of Tonge, Benevolenski and Voroshilov, ACM Trans. Graph. 31
    (2012) 105): plain summed changes overshoot where several ranks push one grain, and
-   diverged (1.14 a block, to overflow) in a 3-rank fluidised bed. After the first block
-   the loaded contacts' normal impulses are corrected together over all ranks by conjugate
-   gradients (``grains.distributed_cg``; ``correction_every`` repeats it,
-   ``correction_iterations`` caps it, 0 turns it off), which carries a load across rank
+   diverged (1.14 a block, to overflow) in a 3-rank fluidised bed. After the first full
+   sweep the loaded contacts' normal impulses are corrected together over all ranks by conjugate
+   gradients (``grains.distributed_cg``; ``correction_every`` repeats it every that many
+   rounds, ``correction_iterations`` caps it, 0 turns it off), which carries a load across rank
    boundaries that blocks pass on one exchange at a time. Every contact's impulse enters
    each of its grains exactly once, so momentum is exchanged exactly. The iteration stops
    when every rank's last full sweep and the exchange both changed no velocity by
@@ -45,10 +47,14 @@ import numpy as np
 from grains.config import GrainsConfig
 from grains.distributed_cg import normal_correction
 from grains.gauss_seidel import (
+    ACTIVE_SWEEPS,
     BODY_COLUMNS,
     CONTACT_COLUMNS,
     IMPULSE_COLUMNS,
     iterate,
+    loaded_contacts,
+    sweep_all,
+    sweep_contacts,
     warm_start,
 )
 from grains.kernels import (
@@ -532,6 +538,11 @@ class DistributedGrainSolver:
         self._split = np.flatnonzero(self._copies[: owned_pos.size] > 1.0)
         self._split_pos = owned_pos[self._split]
         self._split_k = self._copies[self._split, None]
+        # the owned grains an exchange changes: those with copies on other ranks, and the split
+        self._touched = np.union1d(self._shared, self._split)
+        self._shared_at = np.searchsorted(self._touched, self._shared)
+        self._split_at = np.searchsorted(self._touched, self._split)
+        self._touched_pos = owned_pos[self._touched]
         before = B[ghost_pos, :nv].copy()
         self._before_split = B[self._split_pos, :nv].copy()
         warm_start(B, C, ci, cj)
@@ -544,6 +555,8 @@ class DistributedGrainSolver:
                 s, res = int(status[:, 0].max()), float(status[:, 1].max())
             return s, 1, res
         self._exchange(B, owned_pos, ghost_pos, before, nv)
+        if self.block_sweeps is not None:
+            return self._rounds(B, C, ci, cj, tol, owned_pos, ghost_pos, before, nv)
         sweeps = exchanges = 0
         correct = self.correction_iterations != 0
         while True:
@@ -560,8 +573,6 @@ class DistributedGrainSolver:
             before[:] = B[ghost_pos, :nv]
             self._before_split[:] = B[self._split_pos, :nv]
             budget = max(1, self.max_iterations - sweeps)
-            if self.block_sweeps is not None:
-                budget = min(budget, self.block_sweeps)
             s, res, _, _ = iterate(B, C, ci, cj, tol, budget, self.dim, self.relaxation, plate, Q)
             change = self._exchange(B, owned_pos, ghost_pos, before, nv)
             status = np.empty((comm.size, 3))
@@ -570,6 +581,60 @@ class DistributedGrainSolver:
             exchanges += 1
             residual = float(status[:, 1:].max())
             if residual < tol or sweeps >= self.max_iterations:
+                return sweeps, exchanges, residual
+
+    def _rounds(self, B, C, ci, cj, tol, owned_pos, ghost_pos, before, nv):
+        """The serial iteration's rounds (``grains.gauss_seidel``: a full sweep, the loaded
+        contacts' local normal correction, then sweeps over the loaded contacts alone), with an
+        exchange after the full sweep and after every ``block_sweeps`` of the others; returns
+        (most sweeps on a rank, exchanges, residual)."""
+        comm, dim, cap = self.comm, self.dim, self.max_iterations
+        status = np.empty((comm.size, 3))
+        sweeps = exchanges = 0
+        correct = self.correction_iterations != 0
+        local_cg = True
+
+        def synchronise(s, res):
+            nonlocal sweeps, exchanges
+            change = self._exchange(B, owned_pos, ghost_pos, before, nv)
+            comm.Allgather(np.array([s, res, change], np.float64), status)
+            sweeps += int(status[:, 0].max())
+            exchanges += 1
+            return float(status[:, 1:].max())
+
+        def mark():
+            before[:] = B[ghost_pos, :nv]
+            self._before_split[:] = B[self._split_pos, :nv]
+
+        rounds = 0
+        while True:
+            mark()
+            residual = synchronise(1, sweep_all(B, C, ci, cj, dim))
+            if residual < tol or sweeps >= cap:
+                return sweeps, exchanges, residual
+            every = self.correction_every
+            if correct and (rounds == 0 or (every and rounds % every == 0)):
+                cg = normal_correction(
+                    B, C, ci, cj, tol, dim,
+                    lambda rows: self._accumulate(rows, owned_pos, ghost_pos),
+                    lambda value: self._gather(value).sum(),
+                    lambda value: self._gather(value).max(),
+                    self.correction_iterations,
+                )  # fmt: skip
+                correct = cg >= 0  # a correction that ran off is not tried again this step
+            rounds += 1
+            mark()
+            active, count, _, local_cg = loaded_contacts(B, C, ci, cj, tol, dim, local_cg)
+            relax = self.relaxation if 2 * sweeps < cap else 1.0
+            done = 0
+            while done < ACTIVE_SWEEPS and sweeps < cap:
+                budget = min(self.block_sweeps, ACTIVE_SWEEPS - done, cap - sweeps)
+                s, sub = sweep_contacts(B, C, ci, cj, dim, active, count, relax, budget, tol)
+                done += budget
+                if synchronise(s, sub / relax) < tol:
+                    break
+                mark()
+            if sweeps >= cap:
                 return sweeps, exchanges, residual
 
     def _count_copies(self, ci, cj, position, n_owned, nb) -> np.ndarray:
@@ -609,12 +674,13 @@ class DistributedGrainSolver:
         """Ghost rows' velocity changes summed onto the owners, the owners' rows copied back;
         returns the largest velocity change [m/s] the exchange made to a row (an owned grain's
         by the other ranks' contacts, a ghost's by its owner's)."""
-        increment = self._onto_owners(B[ghost_pos, :nv] - before, owned_pos.size)
-        split, at = self._split, self._split_pos
+        received = self._plan.reverse(B[ghost_pos, :nv] - before, nv)
+        increment = _scatter_add(self._shared_at, received, self._touched.size)
+        split = self._split_at  # (rows of ``increment``; the others are zero)
         if split.size:  # the copies' mean change: (own + ghosts') / k
-            local = B[at, :nv] - self._before_split
+            local = B[self._split_pos, :nv] - self._before_split
             increment[split] = (local + increment[split]) / self._split_k - local
-        B[owned_pos, :nv] += increment
+        B[self._touched_pos, :nv] += increment
         synced = self._plan.forward(B[owned_pos[self._shared], :nv], nv)
         change = max(
             float(np.abs(increment).max()) if increment.size else 0.0,

@@ -653,9 +653,47 @@ def _plate_sweep(B, C, ci, cj, plate, Q, load):
 
 
 @numba.njit(cache=True)
-def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation, plate, Q):
+def _loaded_and_corrected(B, C, ci, cj, tol, dim, active, use_cg, dv, B_saved, p_saved):
+    """Step 1 of the module docstring: the loaded contacts (pn > 0, m_n > 0) into ``active``,
+    then, with ``use_cg``, their normal correction (undone where it runs off); returns
+    (their count, CG iterations, whether to correct again)."""
     nc = C.shape[0]
     col_mn = dim + 1
+    col_pn = dim + 4
+    ncol = C.shape[1]
+    count = 0
+    for k in range(nc):
+        if C[k, col_pn] > 0.0 and C[k, col_mn] > 0.0:
+            active[count] = k
+            count += 1
+    cg = 0
+    # with redundant contacts (a hyperstatic packing) the Delassus matrix is singular and
+    # CG can run off (measured: 6e26 m/s in the quick air-injection bed, 7e157 on a
+    # frictionless pile with far candidates): a correction that multiplies the normal
+    # residual by more than 100 is undone and the rest of the solve is plain sweeps
+    # (a factor 2 undid useful corrections: a dense bed no longer settled within the cap)
+    if use_cg and not (dim == 2 and _normal_start_2d(B, C, ci, cj, active, count) < tol):
+        before = _normal_residual(B, C, ci, cj, active, count, dim)
+        B_saved[:] = B
+        for e in range(count):  # the correction only changes the active impulses
+            for c in range(col_pn, ncol):
+                p_saved[e, c - col_pn] = C[active[e], c]
+        if dim == 2:
+            cg += _normal_correction_2d(B, C, ci, cj, active, count, tol, dv)
+        else:
+            cg += _normal_correction_3d(B, C, ci, cj, active, count, tol, dv)
+        if not _normal_residual(B, C, ci, cj, active, count, dim) <= 100.0 * before + tol:
+            B[:] = B_saved
+            for e in range(count):
+                for c in range(col_pn, ncol):
+                    C[active[e], c] = p_saved[e, c - col_pn]
+            use_cg = False
+    return count, cg, use_cg
+
+
+@numba.njit(cache=True)
+def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation, plate, Q):
+    nc = C.shape[0]
     col_pn = dim + 4
     ncol = C.shape[1]
     everything = np.arange(nc)
@@ -678,32 +716,10 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation, plate, Q):
         solves += nc
         if res < tol or sweeps >= max_iter:
             break
-        count = 0
-        for k in range(nc):
-            if C[k, col_pn] > 0.0 and C[k, col_mn] > 0.0:
-                active[count] = k
-                count += 1
-        # with redundant contacts (a hyperstatic packing) the Delassus matrix is singular and
-        # CG can run off (measured: 6e26 m/s in the quick air-injection bed, 7e157 on a
-        # frictionless pile with far candidates): a correction that multiplies the normal
-        # residual by more than 100 is undone and the rest of the solve is plain sweeps
-        # (a factor 2 undid useful corrections: a dense bed no longer settled within the cap)
-        if use_cg and not (dim == 2 and _normal_start_2d(B, C, ci, cj, active, count) < tol):
-            before = _normal_residual(B, C, ci, cj, active, count, dim)
-            B_saved[:] = B
-            for e in range(count):  # the correction only changes the active impulses
-                for c in range(col_pn, ncol):
-                    p_saved[e, c - col_pn] = C[active[e], c]
-            if dim == 2:
-                cg += _normal_correction_2d(B, C, ci, cj, active, count, tol, dv)
-            else:
-                cg += _normal_correction_3d(B, C, ci, cj, active, count, tol, dv)
-            if not _normal_residual(B, C, ci, cj, active, count, dim) <= 100.0 * before + tol:
-                B[:] = B_saved
-                for e in range(count):
-                    for c in range(col_pn, ncol):
-                        C[active[e], c] = p_saved[e, c - col_pn]
-                use_cg = False
+        count, corrected, use_cg = _loaded_and_corrected(
+            B, C, ci, cj, tol, dim, active, use_cg, dv, B_saved, p_saved
+        )
+        cg += corrected
         # over-relaxed (disks), until half the cap: past it, plain sweeps (omega = 1) as a
         # fallback should the relaxation ever keep a solve from converging
         relax = relaxation if 2 * sweeps < max_iter else 1.0
@@ -719,6 +735,44 @@ def _iterate(B, C, ci, cj, tol, max_iter, dim, relaxation, plate, Q):
             if sub < relax * tol:
                 break
     return sweeps, res, solves, cg
+
+
+@numba.njit(cache=True)
+def loaded_contacts(B, C, ci, cj, tol, dim, use_cg):
+    """Step 1 of the module docstring on its own, for a caller that drives the sweeps (the
+    rounds of ``grains.distributed``): returns (the loaded contacts' indices, their count,
+    CG iterations, whether to correct again)."""
+    nc = C.shape[0]
+    active = np.empty(nc, np.int64)
+    dv = np.zeros((B.shape[0], 3))
+    B_saved = np.empty_like(B) if use_cg else np.empty((0, B.shape[1]))
+    p_saved = np.empty((nc if use_cg else 0, C.shape[1] - dim - 4))
+    count, cg, use_cg = _loaded_and_corrected(
+        B, C, ci, cj, tol, dim, active, use_cg, dv, B_saved, p_saved
+    )
+    return active, count, cg, use_cg
+
+
+@numba.njit(cache=True)
+def sweep_contacts(B, C, ci, cj, dim, contacts, count, relax, max_sweeps, tol):
+    """Up to ``max_sweeps`` sweeps over ``contacts[:count]`` over-relaxed by ``relax``
+    (disks), stopping after one whose largest change is below ``relax`` ``tol``; returns
+    (sweeps, that last change [m/s])."""
+    sub = 0.0
+    sweeps = 0
+    while sweeps < max_sweeps:
+        sub = _sweep_relaxed(B, C, ci, cj, dim, contacts, count, relax)
+        sweeps += 1
+        if sub < relax * tol:
+            break
+    return sweeps, sub
+
+
+@numba.njit(cache=True)
+def sweep_all(B, C, ci, cj, dim):
+    """One plain sweep over every contact in memory order; the largest change [m/s]."""
+    nc = C.shape[0]
+    return _sweep(B, C, ci, cj, dim, np.arange(nc), nc)
 
 
 @numba.njit(cache=True)

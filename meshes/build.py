@@ -28,15 +28,19 @@ _ALGORITHM_2D = 6
 _ALGORITHM_3D = 1
 
 
-def build_mesh(spec: MeshSpec, comm: MPI.Comm = MPI.COMM_WORLD) -> Domain:
+def build_mesh(spec: MeshSpec, comm: MPI.Comm = MPI.COMM_WORLD, balance=None, cuts=None) -> Domain:
     """The distributed mesh of ``spec``, with its boundaries named (see ``meshes.spec``).
 
     Gmsh runs on rank 0 only; the mesh is distributed with ``dolfinx.io.gmsh.model_to_mesh``.
-    When ``spec.file`` is set the mesh is read from that .msh file instead.
+    When ``spec.file`` is set the mesh is read from that .msh file instead. ``balance``: point
+    sets (each (n, dim), e.g. the grains' centres) that the ranks' cells are cut to share
+    alike with the cells (``meshes.partition``); None: DOLFINx's graph partition of the cells.
     """
     if spec.file is not None:
-        return load_msh(spec.file, comm, dim=spec.dim)
-    return domain_from_root(comm, f"sparge_{spec.dim}d", lambda: _make_model(spec))
+        return load_msh(spec.file, comm, dim=spec.dim, balance=balance, cuts=cuts)
+    return domain_from_root(
+        comm, f"sparge_{spec.dim}d", lambda: _make_model(spec), balance=balance, cuts=cuts
+    )
 
 
 def _make_model(spec: MeshSpec) -> dict:

@@ -19,6 +19,9 @@ class Domain:
         boundaries: boundary name -> facet tag (``bottom``, ``top``, ``left``, ``inlet``, ...).
         cell_tags: optional cell markers (physical surfaces/volumes of a gmsh model).
         vertical_axis: index of the vertical (up) axis; 1 (y) for every mesh sparge makes.
+        cuts: the planes (axis, coordinate) that cut the cells among the ranks when the
+            partition shares out other loads (``meshes.partition``), else None (DOLFINx's
+            graph partition); every rank's.
     """
 
     mesh: dolfinx.mesh.Mesh
@@ -26,6 +29,7 @@ class Domain:
     boundaries: dict[str, int]
     cell_tags: dolfinx.mesh.MeshTags | None = None
     vertical_axis: int = 1
+    cuts: list[tuple[int, float]] | None = None
     _ds: ufl.Measure | None = field(default=None, init=False, repr=False)
 
     @property

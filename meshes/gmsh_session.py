@@ -7,10 +7,11 @@ enters ``dolfinx.io.gmsh.model_to_mesh`` together. No collective call happens on
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gmsh
+import numpy as np
 from dolfinx.io.gmsh import MeshData, model_to_mesh
 from mpi4py import MPI
 
@@ -51,14 +52,21 @@ def _close_session(previous: str | None) -> None:
 
 
 def domain_from_root(
-    comm: MPI.Comm, model_name: str, make_model: Callable[[], dict[str, Any]]
+    comm: MPI.Comm,
+    model_name: str,
+    make_model: Callable[[], dict[str, Any]],
+    balance: Sequence[np.ndarray] | None = None,
+    cuts: Sequence[tuple[int, float]] | None = None,
 ) -> Domain:
     """Run ``make_model()`` on rank 0 in a gmsh session and distribute the mesh it leaves.
 
     ``make_model`` builds or reads the current gmsh model (meshed, with physical groups) and
     returns ``{"gdim": int, "boundaries": {name: facet physical tag}}``. A ``ValueError`` or
     ``FileNotFoundError`` it raises is raised on every rank; other errors become
-    ``RuntimeError`` on every rank.
+    ``RuntimeError`` on every rank. ``balance``: point sets (each (n, gdim), read on rank 0)
+    whose shares the ranks' cells are cut to hold alike, by ``meshes.partition`` (None:
+    DOLFINx's graph partitioner, which balances the cells alone); ``cuts``: the planes of such
+    a partition to repeat (``Domain.cuts`` of a mesh on as many ranks).
     """
     info, error, previous = None, None, None
     if comm.rank == ROOT:
@@ -76,9 +84,22 @@ def domain_from_root(
     if error is not None:
         kind, message = error
         raise kind(message)
+    partitioner = None
+    if (balance is not None or cuts is not None) and comm.size > 1:
+        from dolfinx.io.gmsh import extract_geometry
+
+        from meshes.partition import balanced_cell_partitioner
+
+        partitioner = balanced_cell_partitioner(list(balance or ()), cuts)
+        if comm.rank == ROOT:
+            partitioner.set_nodes(extract_geometry(gmsh.model)[:, : info["gdim"]])
     try:
         data: MeshData = model_to_mesh(
-            gmsh.model if comm.rank == ROOT else None, comm, ROOT, gdim=info["gdim"]
+            gmsh.model if comm.rank == ROOT else None,
+            comm,
+            ROOT,
+            gdim=info["gdim"],
+            partitioner=partitioner,
         )
     finally:
         if comm.rank == ROOT:
@@ -86,10 +107,14 @@ def domain_from_root(
     if data.facet_tags is None:
         raise ValueError(f"{model_name}: the mesh has no tagged boundary facets")
     data.facet_tags.name = "boundaries"
+    used = None
+    if partitioner is not None:
+        used = comm.bcast(partitioner.cuts() if comm.rank == ROOT else None, root=ROOT)
     return Domain(
         mesh=data.mesh,
         facet_tags=data.facet_tags,
         boundaries=dict(info["boundaries"]),
         cell_tags=data.cell_tags,
         vertical_axis=VERTICAL_AXIS,
+        cuts=used,
     )

@@ -19,20 +19,29 @@ from meshes.gmsh_session import domain_from_root
 log = logging.getLogger(__name__)
 
 
-def load_msh(path: str | Path, comm: MPI.Comm = MPI.COMM_WORLD, dim: int | None = None) -> Domain:
+def load_msh(
+    path: str | Path,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    dim: int | None = None,
+    balance=None,
+    cuts=None,
+) -> Domain:
     """Read ``path`` on rank 0 and distribute it; boundaries are the file's physical names.
 
     Args:
         path: a gmsh .msh file (any version gmsh reads).
         comm: the communicator of the mesh.
         dim: expected dimension (2 or 3); None takes the file's.
+        balance: point sets the ranks' cells share alike (``meshes.build.build_mesh``).
 
     Raises:
         FileNotFoundError: the file does not exist.
         ValueError: it has no named boundary groups, or its dimension is not ``dim``.
     """
     path = Path(path)
-    return domain_from_root(comm, f"msh:{path.name}", lambda: _read_model(path, dim))
+    return domain_from_root(
+        comm, f"msh:{path.name}", lambda: _read_model(path, dim), balance=balance, cuts=cuts
+    )
 
 
 def _read_model(path: Path, dim: int | None) -> dict:

@@ -88,7 +88,9 @@ def test_emission_patches_find_the_columns_of_gas_above_the_bed(comm):
 
 @pytest.fixture(scope="module")
 def quick_runs(tmp_path_factory):
-    """The quick run on the ranks of the suite, with replicated and with distributed grains."""
+    """The quick run on the ranks of the suite, with replicated grains, with distributed grains
+    on the same (graph) partition of the mesh, and with distributed grains on the partition
+    that shares out the grains (the default, ``coupling.balance_grains``)."""
     from mpi4py import MPI
 
     from coupling.cli import demo_main
@@ -96,9 +98,11 @@ def quick_runs(tmp_path_factory):
     world = MPI.COMM_WORLD
     root = world.bcast(str(tmp_path_factory.mktemp("sparging")) if world.rank == 0 else None)
     runs = {}
-    for kind in ("false", "true"):
+    for kind, distributed, balance in (("false", "false", "false"), ("true", "true", "false"),
+                                       ("balanced", "true", "true")):  # fmt: skip
         out = f"{root}/distributed-{kind}"
-        argv = ["--quick", "--out", out, "--set", f"coupling.distributed_grains={kind}"]
+        argv = ["--quick", "--out", out, "--set", f"coupling.distributed_grains={distributed}",
+                "--set", f"coupling.balance_grains={balance}"]  # fmt: skip
         runs[kind] = (demo_main(sparging.Case, sparging.build_scene, sparging.simulate,
                                 argv=argv), out)  # fmt: skip
     return runs
@@ -123,8 +127,13 @@ def test_quick_run_keeps_the_gas_and_the_grains(quick_runs, comm):
 
 @pytest.mark.mpi
 def test_distributed_grains_give_the_replicated_run(quick_runs):
-    """Measured on 2 ranks: mean displacement equal to 2e-16 relative, the gas to 1e-15."""
+    """On the same partition, measured on 2 ranks: mean displacement equal to 2e-16 relative,
+    the gas to 1e-15. On the partition by grains the mesh's ranks differ (the fluid's round-off)
+    and contacts cross them (solved to their tolerance): measured, the displacements 6.6e-4
+    relative, a_min 4.8e-4, a_max 6.8e-6, the gas 6e-11; bounded by 5e-3."""
     replicated, distributed = quick_runs["false"][0], quick_runs["true"][0]
-    assert distributed["grains_final"] == replicated["grains_final"]
+    balanced = quick_runs["balanced"][0]
+    assert distributed["grains_final"] == replicated["grains_final"] == balanced["grains_final"]
     for key in ("mean_displacement", "max_displacement", "gas_in_domain", "a_min", "a_max"):
         assert distributed[key] == pytest.approx(replicated[key], rel=1e-8), key
+        assert balanced[key] == pytest.approx(replicated[key], rel=5e-3), key

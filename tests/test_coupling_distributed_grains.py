@@ -224,13 +224,17 @@ def test_the_air_injection_restarts_from_the_command_line_with_distributed_grain
     ranks MUMPS's round-off differs from run to run (two uninterrupted runs: 4e-12 apart in the
     mean displacement, measured), hence 1e-10 there and no sweep counts. Its bed's contacts
     make the restored contact list and warm start matter: without the list, or without both,
-    the gas balance already differs (checked)."""
+    the gas balance already differs (checked). On DOLFINx's graph partition
+    (``coupling.balance_grains = false``): on the partition by grains the bed's contacts cross
+    the ranks and four uninterrupted runs spread by 7e-11 (two by 1e-10, measured), too close
+    to the bound; that partition's restart is ``tests/test_meshes_partition.py``'s."""
     from coupling.cli import demo_main
     from coupling.scenes import air_injection as demo
 
     def main(out, *more):
         argv = ["--quick", "--out", str(mpi_tmp_path / out),
-                "--set", "coupling.distributed_grains=true", *more]  # fmt: skip
+                "--set", "coupling.distributed_grains=true",
+                "--set", "coupling.balance_grains=false", *more]  # fmt: skip
         return demo_main(demo.Case, demo.build_scene, demo.simulate, argv=argv, comm=comm)
 
     whole = main("whole")  # 20 steps

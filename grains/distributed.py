@@ -51,9 +51,9 @@ from grains.gauss_seidel import (
     BODY_COLUMNS,
     CONTACT_COLUMNS,
     IMPULSE_COLUMNS,
+    full_sweep,
     iterate,
     loaded_contacts,
-    sweep_all,
     sweep_contacts,
     warm_start,
 )
@@ -562,14 +562,7 @@ class DistributedGrainSolver:
         while True:
             every = self.correction_every
             if correct and (exchanges == 1 or (every and exchanges and exchanges % every == 1)):
-                cg = normal_correction(
-                    B, C, ci, cj, tol, self.dim,
-                    lambda rows: self._accumulate(rows, owned_pos, ghost_pos),
-                    lambda value: self._gather(value).sum(),
-                    lambda value: self._gather(value).max(),
-                    self.correction_iterations,
-                )  # fmt: skip
-                correct = cg >= 0  # a correction that ran off is not tried again this step
+                correct = self._global_correction(B, C, ci, cj, tol, owned_pos, ghost_pos)
             before[:] = B[ghost_pos, :nv]
             self._before_split[:] = B[self._split_pos, :nv]
             budget = max(1, self.max_iterations - sweeps)
@@ -582,6 +575,19 @@ class DistributedGrainSolver:
             residual = float(status[:, 1:].max())
             if residual < tol or sweeps >= self.max_iterations:
                 return sweeps, exchanges, residual
+
+    def _global_correction(self, B, C, ci, cj, tol, owned_pos, ghost_pos) -> bool:
+        """The loaded contacts' normal impulses corrected over all ranks
+        (``grains.distributed_cg``); whether to try it again this step (not after one that
+        ran off). Collective."""
+        cg = normal_correction(
+            B, C, ci, cj, tol, self.dim,
+            lambda rows: self._accumulate(rows, owned_pos, ghost_pos),
+            lambda value: self._gather(value).sum(),
+            lambda value: self._gather(value).max(),
+            self.correction_iterations,
+        )  # fmt: skip
+        return cg >= 0
 
     def _rounds(self, B, C, ci, cj, tol, owned_pos, ghost_pos, before, nv):
         """The serial iteration's rounds (``grains.gauss_seidel``: a full sweep, the loaded
@@ -609,19 +615,12 @@ class DistributedGrainSolver:
         rounds = 0
         while True:
             mark()
-            residual = synchronise(1, sweep_all(B, C, ci, cj, dim))
+            residual = synchronise(1, full_sweep(B, C, ci, cj, dim))
             if residual < tol or sweeps >= cap:
                 return sweeps, exchanges, residual
             every = self.correction_every
             if correct and (rounds == 0 or (every and rounds % every == 0)):
-                cg = normal_correction(
-                    B, C, ci, cj, tol, dim,
-                    lambda rows: self._accumulate(rows, owned_pos, ghost_pos),
-                    lambda value: self._gather(value).sum(),
-                    lambda value: self._gather(value).max(),
-                    self.correction_iterations,
-                )  # fmt: skip
-                correct = cg >= 0  # a correction that ran off is not tried again this step
+                correct = self._global_correction(B, C, ci, cj, tol, owned_pos, ghost_pos)
             rounds += 1
             mark()
             active, count, _, local_cg = loaded_contacts(B, C, ci, cj, tol, dim, local_cg)

@@ -769,13 +769,6 @@ def sweep_contacts(B, C, ci, cj, dim, contacts, count, relax, max_sweeps, tol):
 
 
 @numba.njit(cache=True)
-def sweep_all(B, C, ci, cj, dim):
-    """One plain sweep over every contact in memory order; the largest change [m/s]."""
-    nc = C.shape[0]
-    return _sweep(B, C, ci, cj, dim, np.arange(nc), nc)
-
-
-@numba.njit(cache=True)
 def iterate(B, C, ci, cj, tol, max_iter, dim, relaxation, plate, Q):
     """The iteration of the module docstring from the velocities in ``B`` and impulses in
     ``C`` as they are (no warm start): one block of the distributed solver

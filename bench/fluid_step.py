@@ -22,6 +22,7 @@ the cell-wise parameters, the Dirichlet data and the rest (SNES, FGMRES, Python)
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -87,6 +88,8 @@ def worker(args):
                     stats.append(solver.step(args.dt))
                     walls.append(time.perf_counter() - start)
                 wall = comm.allreduce(float(np.mean(walls)), MPI.MAX)
+                step_walls = np.array(walls)
+                comm.Allreduce(MPI.IN_PLACE, step_walls, op=MPI.MAX)
                 row = {
                     "triangles": comm.allreduce(mesh.topology.index_map(2).size_local, MPI.SUM),
                     "size": size,
@@ -95,6 +98,10 @@ def worker(args):
                     "ranks": comm.size,
                     "setup_s": comm.allreduce(setup, MPI.MAX),
                     "step_s": wall,
+                    "step_walls_s": step_walls.tolist(),  # each step, the slowest rank's
+                    "peak_rss_mib": comm.allreduce(
+                        resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, MPI.MAX
+                    ),  # the process's so far: this row's and earlier rows' solvers
                     "assembly_s": comm.allreduce(
                         float(np.mean([s.assembly_s for s in stats])), MPI.MAX
                     ),

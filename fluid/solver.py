@@ -24,6 +24,7 @@ from fluid.expression import compile_expression
 from fluid.forms import FormInputs, build_terms, residual, split
 from fluid.hydrostatic import HydrostaticPressure
 from fluid.jit import JIT_OPTIONS
+from fluid.memory import keep_freed_memory
 from fluid.mixture import MixtureLaw
 from fluid.options import apply_options, clear_options, default_options, fieldsplit_sets
 from fluid.packing import CoefficientPacker
@@ -341,6 +342,7 @@ class FluidSolver(HoldsPETScObjects):
             )
         self.W, self._spaces, self._maps = _state_spaces(mesh, config.two_fluids)
         V, Q = self._spaces[0], self._spaces[1]
+        self.keeps_freed_memory = keep_freed_memory()  # the factorisations' pages reused
 
         self.U = dolfinx.fem.Function(self.W, name="fluid_state")
         self.U_n = dolfinx.fem.Function(self.W)

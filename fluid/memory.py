@@ -1,0 +1,48 @@
+"""Freed memory kept in the process for reuse (glibc's allocator), set once by the fluid.
+
+Each MUMPS factorisation allocates its factors and workspace and frees them at the next (about
+200 MB at 40k triangles with two fluids). glibc serves a block that large by ``mmap`` and gives
+it back to the kernel when freed, so every factorisation faults its pages in again, one 4 KiB
+page at a time, each zeroed by the kernel: on the two-fluid 40k-triangle step
+(bench/freed_memory.py) 1.1 million page faults and 3.3-3.8 s of system time in a 15 s run on
+one rank. With ``mmap`` off for the heap (``M_MMAP_MAX = 0``) and no trimming of its top
+(``M_TRIM_THRESHOLD``), freed blocks stay mapped and are reused: 0.14 million faults, 0.6-0.9 s,
+the step 0.74 times as long, the peak resident size the same. The resident size then
+stays at its peak instead of falling between factorisations, which is the price.
+
+Set ``SPARGE_KEEP_FREED_MEMORY=0`` to leave the allocator as it is; glibc's own environment
+variables (``MALLOC_MMAP_MAX_``, ``MALLOC_TRIM_THRESHOLD_``), when set, are left to rule. Other C
+libraries (musl, macOS) are left alone.
+"""
+
+import ctypes
+import ctypes.util
+import os
+import platform
+
+M_TRIM_THRESHOLD = -1  # glibc's mallopt parameters (malloc.h)
+M_MMAP_MAX = -4
+_GLIBC_VARIABLES = ("MALLOC_MMAP_MAX_", "MALLOC_TRIM_THRESHOLD_")
+
+_state: dict[str, bool] = {}
+
+
+def keep_freed_memory() -> bool:
+    """Keep freed memory for reuse (see the module's docstring), once per process; whether it
+    is kept. Process-wide and local to each rank (no communication)."""
+    if "kept" not in _state:
+        _state["kept"] = _set_glibc()
+    return _state["kept"]
+
+
+def _set_glibc() -> bool:
+    if os.environ.get("SPARGE_KEEP_FREED_MEMORY", "1") == "0":
+        return False
+    if any(name in os.environ for name in _GLIBC_VARIABLES):
+        return False
+    if platform.libc_ver()[0] != "glibc":
+        return False
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    trim = libc.mallopt(M_TRIM_THRESHOLD, ctypes.c_int(2**31 - 1))
+    mmap = libc.mallopt(M_MMAP_MAX, ctypes.c_int(0))
+    return trim == 1 and mmap == 1

@@ -102,11 +102,13 @@ def run_demo(scene, run) -> dict:
         plot_invaded(run, history)
     error = summary["gas_volume_balance_error"]
     verdict = "holds" if error < 1e-3 else "FAILS"
-    print(
-        f"check: gas volume balance error {error:.2e} (holds below 1e-3): {verdict}; "
-        f"injected {summary['gas_injected']:.3e} m^3, escaped {summary['gas_escaped']:.3e} m^3, "
-        f"mean grain displacement {summary['mean_displacement_over_diameter']:.3f} d"
-    )
+    if run.comm.rank == 0:
+        print(
+            f"check: gas volume balance error {error:.2e} (holds below 1e-3): {verdict}; "
+            f"injected {summary['gas_injected']:.3e} m^3, escaped "
+            f"{summary['gas_escaped']:.3e} m^3, mean grain displacement "
+            f"{summary['mean_displacement_over_diameter']:.3f} d"
+        )
     return summary
 
 

@@ -62,8 +62,9 @@ def run_demo(scene, run) -> dict:
     plot_spreading(run, scene.case)
     expected = 1.2 * scene.case.aspect_ratio
     ratio = summary["runout"] / expected
-    print(f"check: runout {summary['runout']:.2f}, {ratio:.2f} times the experiments' "
-          f"1.2 a = {expected:.2f} (not a verified figure)")  # fmt: skip
+    if run.comm.rank == 0:
+        print(f"check: runout {summary['runout']:.2f}, {ratio:.2f} times the experiments' "
+              f"1.2 a = {expected:.2f} (not a verified figure)")  # fmt: skip
     return summary
 
 

@@ -69,7 +69,8 @@ def run_demo(scene, run) -> dict:
     drift = summary["water_drift"]
     T, Z = summary["front"][-1]
     verdict = "holds" if drift < 1e-10 else "FAILS"
-    print(f"check: water volume drift {drift:.1e}: {verdict}; front Z = {Z:.3f} at T = {T:.3f}")
+    if run.comm.rank == 0:
+        print(f"check: water volume drift {drift:.1e}: {verdict}; front Z = {Z:.3f} at T = {T:.3f}")
     return summary
 
 

@@ -83,11 +83,12 @@ def run_demo(scene, run) -> dict:
     ratio = max(summary["pressure_drop"]) / summary["bed_weight"]
     plateau = summary["carried_at_end"]
     holds = abs(ratio - 1) < 0.05 and abs(plateau - 1) < 0.02
-    print(f"check: the fluid carries {plateau:.3f} of the bed's weight at the end, the highest "
-          f"pressure drop is {ratio:.3f} of it: {'holds' if holds else 'FAILS'}; u_mf "
-          f"{summary['u_mf']:.3g} +- {summary['u_mf_std']:.1g} m/s (by the pressure drop "
-          f"{summary['u_mf_pressure_drop']:.3g}; Ergun at the bed's porosity "
-          f"{summary['u_mf_ergun']:.3g})")  # fmt: skip
+    if run.comm.rank == 0:
+        print(f"check: the fluid carries {plateau:.3f} of the bed's weight at the end, the highest "
+              f"pressure drop is {ratio:.3f} of it: {'holds' if holds else 'FAILS'}; u_mf "
+              f"{summary['u_mf']:.3g} +- {summary['u_mf_std']:.1g} m/s (by the pressure drop "
+              f"{summary['u_mf_pressure_drop']:.3g}; Ergun at the bed's porosity "
+              f"{summary['u_mf_ergun']:.3g})")  # fmt: skip
     return summary
 
 

@@ -59,8 +59,9 @@ def run_demo(scene, run) -> dict:
     plot_tips(run, summary["bubble_tip"], summary["spike_tip"], scene.case)
     drift, (lo, hi) = summary["heavy_phase_drift"], summary["a_extremes"]
     verdict = "holds" if drift < 1e-10 and lo > -0.05 and hi < 1.05 else "FAILS"
-    print(f"check: heavy-phase drift {drift:.1e}, a in [{lo:.3f}, {hi:.3f}]: {verdict}; spike "
-          f"tip at y = {summary['spike_tip'][-1][1] / scene.case.width:.3f} d")  # fmt: skip
+    if run.comm.rank == 0:
+        print(f"check: heavy-phase drift {drift:.1e}, a in [{lo:.3f}, {hi:.3f}]: {verdict}; spike "
+              f"tip at y = {summary['spike_tip'][-1][1] / scene.case.width:.3f} d")  # fmt: skip
     return summary
 
 

@@ -89,8 +89,9 @@ def run_demo(scene, run) -> dict:
         error = summary.get("bulk_relative_error", float("nan"))
         reference = "the closed form of hindered settling"
     verdict = "within 2 %" if abs(error) < 0.02 else "NOT within 2 % (a short or quick run?)"
-    print(f"check: settling velocity {summary['settling_velocity']:.4e} m/s, {error:+.2%} off "
-          f"{reference}: {verdict}")  # fmt: skip
+    if run.comm.rank == 0:
+        print(f"check: settling velocity {summary['settling_velocity']:.4e} m/s, {error:+.2%} off "
+              f"{reference}: {verdict}")  # fmt: skip
     return summary
 
 

@@ -223,6 +223,8 @@ def test_the_quick_summary_is_the_same_on_1_and_2_ranks(name, quick_run, two_ran
     with its uncertainty (the fluidised bed's u_mf)."""
     serial, parallel = (_summary(quick_run(name, launcher)[0]) for launcher in ((), two_ranks))
     assert sorted(parallel) == sorted(serial)
+    printed = quick_run(name, two_ranks)[1].stdout
+    assert printed.count("check:") == 1, printed[-2000:]  # rank 0 speaks for the run
     tolerances = RANK_TOLERANCES[name]
     for key, value in serial.items():
         if key in ("u_mf", "u_mf_pressure_drop"):

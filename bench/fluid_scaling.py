@@ -8,7 +8,9 @@ runs in its own processes, in rounds that rotate three configurations:
 
 - ``1``: one rank alone;
 - ``2``: two ranks (one ``mpiexec -n 2``);
-- ``1+1``: two independent one-rank runs at the same time (one on each core).
+- ``1+1``: two independent one-rank runs at the same time, which the kernel puts one on each
+  core (MPICH's ``mpiexec`` binds no rank; each row records its ranks' allowed CPUs, ``cpus``;
+  an ``mpiexec`` that binds every 1-rank run to core 0 would halve the ceiling).
 
 Efficiency is t_1 / (2 t_2) per round. The ``1+1`` runs do the 1-rank work twice over with no
 communication and nothing shared but the machine (memory bandwidth, caches, the host's
@@ -20,8 +22,8 @@ busy time in /proc/stat less the runs' own) and the time the host took from the 
 (``steal_s``). Rounds differ by up to 30 % at the same settings on these virtual machines, so
 the summary gives each ratio's median and range over the rounds.
 
-    python bench/fluid_scaling.py [--sizes 40k 160k] [--linear mumps lagged_lu] [--rounds 4]
-        [--steps 8] [--out PATH]
+    python bench/fluid_scaling.py [--sizes 40k 160k] [--linear mumps lagged_lu] [--rounds 3]
+        [--steps 6] [--out PATH]
 
 Writes bench/results/fluid_scaling.json.
 """
@@ -44,6 +46,7 @@ from results_path import run_header, write_results
 
 HERE = Path(__file__).resolve().parent
 CONFIGURATIONS = ("1", "2", "1+1")
+RANKS_AND_COPIES = {"1": (1, 1), "2": (2, 1), "1+1": (1, 2)}  # ranks of a run, runs at once
 
 
 def worker_command(ranks: int, out: str, size: str, linear: str, args) -> list[str]:
@@ -67,7 +70,7 @@ def _cpu_seconds() -> tuple[float, float]:
 
 def _run(configuration: str, size: str, linear: str, args) -> list[dict]:
     """The rows of one configuration: one row, or two for ``1+1`` (one per process)."""
-    ranks, copies = (2, 1) if configuration == "2" else (1, 2 if configuration == "1+1" else 1)
+    ranks, copies = RANKS_AND_COPIES[configuration]
     outs = []
     for _ in range(copies):
         with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as handle:
@@ -79,7 +82,7 @@ def _run(configuration: str, size: str, linear: str, args) -> list[dict]:
     processes = [
         subprocess.Popen(worker_command(ranks, out, size, linear, args), env=env) for out in outs
     ]
-    if any(process.wait() != 0 for process in processes):
+    if any([process.wait() != 0 for process in processes]):  # every one waited for
         raise RuntimeError(f"fluid_scaling: a {configuration} run of {size} {linear} failed")
     busy_after, steal_after = _cpu_seconds()
     machine = {  # CPU time others used during the run, and the host took from the cores
@@ -132,7 +135,7 @@ def _summary(rows: list[dict], rounds: int, size: str, linear: str) -> dict:
         "size": size,
         "linear": linear,
         "load_before_2_ranks": loads,
-        "others_cpu_s_most": others,
+        "others_cpu_s_max": others,
     } | spreads
 
 
@@ -140,8 +143,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", nargs="+", default=["40k", "160k"])
     parser.add_argument("--linear", nargs="+", default=["mumps", "lagged_lu"])
-    parser.add_argument("--rounds", type=int, default=4)
-    parser.add_argument("--steps", type=int, default=8)
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=6)
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     rows = []

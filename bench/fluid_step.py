@@ -99,6 +99,8 @@ def worker(args):
                     "setup_s": comm.allreduce(setup, MPI.MAX),
                     "step_s": wall,
                     "step_walls_s": step_walls.tolist(),  # each step, the slowest rank's
+                    "keeps_freed_memory": solver.keeps_freed_memory,
+                    "cpus": comm.allgather(sorted(os.sched_getaffinity(0))),  # each rank's
                     "peak_rss_mib": comm.allreduce(
                         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, MPI.MAX
                     ),  # the process's so far: this row's and earlier rows' solvers

@@ -5,18 +5,18 @@ Each MUMPS factorisation allocates its factors and workspace and frees them at t
 it back to the kernel when freed, so every factorisation faults its pages in again, one 4 KiB
 page at a time, each zeroed by the kernel: on the two-fluid 40k-triangle step
 (bench/freed_memory.py) 1.1 million page faults and 3.3-3.8 s of system time in a 15 s run on
-one rank. With ``mmap`` off for the heap (``M_MMAP_MAX = 0``) and no trimming of its top
-(``M_TRIM_THRESHOLD``), freed blocks stay mapped and are reused: 0.14 million faults, 0.6-0.9 s,
-the step 0.74 times as long, the peak resident size the same. The resident size then
-stays at its peak instead of falling between factorisations, which is the price.
+one rank. With ``mmap`` off for the heap (``M_MMAP_MAX = 0``) and its top given back only
+beyond 2 GiB (``M_TRIM_THRESHOLD``), freed blocks stay mapped and are reused: 0.14 million
+faults, 0.6-0.9 s, the step 0.74 times as long, the peak resident size the same. The resident
+size then stays at its peak instead of falling between factorisations, which is the price.
 
-Set ``SPARGE_KEEP_FREED_MEMORY=0`` to leave the allocator as it is; glibc's own environment
-variables (``MALLOC_MMAP_MAX_``, ``MALLOC_TRIM_THRESHOLD_``), when set, are left to rule. Other C
-libraries (musl, macOS) are left alone.
+Set ``SPARGE_KEEP_FREED_MEMORY=0`` (or ``false``, ``no``, ``off``) to leave the allocator as it
+is; glibc's own settings (``MALLOC_MMAP_MAX_``, ``MALLOC_TRIM_THRESHOLD_``, or ``glibc.malloc.``
+tunables in ``GLIBC_TUNABLES``), when given, are left to rule. Other C libraries (musl, macOS)
+are left alone.
 """
 
 import ctypes
-import ctypes.util
 import os
 import platform
 
@@ -36,13 +36,18 @@ def keep_freed_memory() -> bool:
 
 
 def _set_glibc() -> bool:
-    if os.environ.get("SPARGE_KEEP_FREED_MEMORY", "1") == "0":
+    """Set glibc's ``M_TRIM_THRESHOLD`` (2 GiB: the heap's top is given back only beyond it) and
+    ``M_MMAP_MAX`` (0) unless told not to; whether both took."""
+    if os.environ.get("SPARGE_KEEP_FREED_MEMORY", "1").lower() in ("0", "false", "no", "off"):
         return False
     if any(name in os.environ for name in _GLIBC_VARIABLES):
         return False
+    if "glibc.malloc." in os.environ.get("GLIBC_TUNABLES", ""):
+        return False
     if platform.libc_ver()[0] != "glibc":
         return False
-    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-    trim = libc.mallopt(M_TRIM_THRESHOLD, ctypes.c_int(2**31 - 1))
-    mmap = libc.mallopt(M_MMAP_MAX, ctypes.c_int(0))
+    mallopt = ctypes.CDLL(None).mallopt  # the process's own glibc
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    trim = mallopt(M_TRIM_THRESHOLD, 2**31 - 1)
+    mmap = mallopt(M_MMAP_MAX, 0)
     return trim == 1 and mmap == 1

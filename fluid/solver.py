@@ -323,6 +323,8 @@ class FluidSolver(HoldsPETScObjects):
             through their drag (0 unless the coupling sets it; None with
             ``grain_pressure_force = "load"``).
     Outputs: ``v``, ``p``, ``a`` (None with one fluid), updated after every step; ``t``, s.
+    ``keeps_freed_memory``: whether the process keeps freed memory for reuse
+    (``fluid.memory``, set by the first fluid built).
     """
 
     petsc_objects = ("jacobian_matrix",)
@@ -342,7 +344,7 @@ class FluidSolver(HoldsPETScObjects):
             )
         self.W, self._spaces, self._maps = _state_spaces(mesh, config.two_fluids)
         V, Q = self._spaces[0], self._spaces[1]
-        self.keeps_freed_memory = keep_freed_memory()  # the factorisations' pages reused
+        self.keeps_freed_memory = keep_freed_memory()
 
         self.U = dolfinx.fem.Function(self.W, name="fluid_state")
         self.U_n = dolfinx.fem.Function(self.W)

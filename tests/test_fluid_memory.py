@@ -20,6 +20,7 @@ memory = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(memory)
 kept = memory.keep_freed_memory()
 libc = ctypes.CDLL(None)
+libc.prctl(41, 1, 0, 0, 0)  # PR_SET_THP_DISABLE: 4 KiB pages, whatever the kernel's THP mode
 libc.malloc.restype = ctypes.c_void_p
 libc.free.argtypes = [ctypes.c_void_p]
 
@@ -37,7 +38,9 @@ print(json.dumps({{"kept": kept, "faults": touched_faults()}}))
 
 
 def _second_allocation(keep: str) -> dict:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    env = {
+        k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"
+    }
     env["SPARGE_KEEP_FREED_MEMORY"] = keep
     out = subprocess.run(
         [sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, check=True

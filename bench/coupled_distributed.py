@@ -30,7 +30,6 @@ import os
 import resource
 import statistics
 import subprocess
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -40,7 +39,7 @@ try:
 except ImportError:
     pass
 from mpi4py import MPI
-from results_path import run_header, write_results
+from results_path import python_on_ranks, run_header, write_results
 
 HERE = Path(__file__).resolve().parent
 TIMERS = ("contacts", "coupling", "fluid")
@@ -178,7 +177,6 @@ def main(argv=None) -> None:
     if args.inside:
         ranks_main(steps, warmup, args.inside, args.radius_scale, args.scene, args.distributed)
         return
-    mpiexec = Path(sys.executable).parent / "mpiexec"
     record = run_header("coupled_distributed", args.quick)
     scenes = {
         "depot": "depot (bench/coupled_step.py) in a 0.6 x 0.4 m box",
@@ -199,23 +197,10 @@ def main(argv=None) -> None:
                 entry["load_before"].append(os.getloadavg()[0])
                 inside = HERE / "results" / "quick" / f".coupled_distributed_{ranks}.json"
                 inside.parent.mkdir(parents=True, exist_ok=True)
-                command = [
-                    str(mpiexec),
-                    "-n",
-                    str(ranks),
-                    sys.executable,
-                    __file__,
-                    "--inside",
-                    str(inside),
-                    "--steps",
-                    str(steps),
-                    "--warmup",
-                    str(warmup),
-                    "--radius-scale",
-                    str(args.radius_scale),
-                    "--scene",
-                    args.scene,
-                ]
+                command = python_on_ranks(
+                    ranks, __file__, "--inside", inside, "--steps", steps, "--warmup", warmup,
+                    "--radius-scale", args.radius_scale, "--scene", args.scene,
+                )  # fmt: skip
                 command += ["--distributed"] if distributed else []  # fmt: skip
                 subprocess.run(command, check=True, env=env, cwd=HERE.parent)
                 [r] = json.loads(inside.read_text())["runs"]

@@ -33,7 +33,6 @@ import json
 import os
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -42,7 +41,7 @@ try:
     import dolfinx_solver  # noqa: F401  (MPI before dolfinx, for the PyPI wheel)
 except ImportError:  # Debian's dolfinx has no such module
     pass
-from results_path import run_header, write_results
+from results_path import python_on_ranks, run_header, write_results
 
 HERE = Path(__file__).resolve().parent
 CONFIGURATIONS = ("1", "2", "1+1")
@@ -50,11 +49,10 @@ RANKS_AND_COPIES = {"1": (1, 1), "2": (2, 1), "1+1": (1, 2)}  # ranks of a run, 
 
 
 def worker_command(ranks: int, out: str, size: str, linear: str, args) -> list[str]:
-    return [
-        str(Path(sys.executable).parent / "mpiexec"), "-n", str(ranks), sys.executable,
-        str(HERE / "fluid_step.py"), "--worker-out", out, "--steps", str(args.steps),
-        "--sizes", size, "--fluids", "2", "--linear", linear,
-    ]  # fmt: skip
+    return python_on_ranks(
+        ranks, HERE / "fluid_step.py", "--worker-out", out, "--steps", args.steps,
+        "--sizes", size, "--fluids", 2, "--linear", linear,
+    )  # fmt: skip
 
 
 def _cpu_seconds() -> tuple[float, float]:

@@ -24,12 +24,11 @@ import json
 import os
 import resource
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-from results_path import results_path
+from results_path import python_on_ranks, results_path
 
 HERE = Path(__file__).resolve().parent
 SIZES = {"10k": 71, "40k": 141, "160k": 283}  # 2 n^2 triangles
@@ -473,7 +472,6 @@ def main():
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     os.environ.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")  # the in-process cavity
     target = results_path("fluid_step.json", args.quick)
-    mpiexec = Path(sys.executable).parent / "mpiexec"
     results = []
     previous = json.loads(target.read_text()) if target.exists() else {}
     if args.only_cavity:
@@ -482,27 +480,11 @@ def main():
     for ranks in args.ranks:
         with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as handle:
             out = handle.name
-        command = [
-            str(mpiexec),
-            "-n",
-            str(ranks),
-            sys.executable,
-            __file__,
-            "--worker-out",
-            out,
-            "--steps",
-            str(args.steps),
-            "--warmup",
-            str(args.warmup),
-            "--dt",
-            str(args.dt),
-            "--sizes",
-            *args.sizes,
-            "--fluids",
-            *map(str, args.fluids),
-            "--linear",
-            *args.linear,
-        ]
+        command = python_on_ranks(
+            ranks, __file__, "--worker-out", out, "--steps", args.steps, "--warmup", args.warmup,
+            "--dt", args.dt, "--sizes", *args.sizes, "--fluids", *args.fluids,
+            "--linear", *args.linear,
+        )  # fmt: skip
         subprocess.run(command, check=True, env=env)
         results.extend(json.loads(Path(out).read_text()))
         os.unlink(out)

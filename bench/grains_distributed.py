@@ -16,7 +16,6 @@ import argparse
 import json
 import os
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
@@ -24,7 +23,7 @@ try:
     import dolfinx_solver  # noqa: F401  (MPI before dolfinx, for the PyPI wheel)
 except ImportError:  # Debian's dolfinx has no such module
     pass
-from results_path import run_header, write_results
+from results_path import python_on_ranks, run_header, write_results
 
 WORKER = """
 import json, sys
@@ -47,8 +46,7 @@ if world.rank == 0:
 def _run(ranks: int, block: int, quick: bool) -> list[dict]:
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as handle:
         out = handle.name
-    mpiexec = Path(sys.executable).parent / "mpiexec"
-    command = [str(mpiexec), "-n", str(ranks), sys.executable, "-c", WORKER, out, str(block)]
+    command = python_on_ranks(ranks, "-c", WORKER, out, block)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     load = os.getloadavg()[0]
     subprocess.run([*command, "1" if quick else "0"], check=True, env=env)

@@ -1,9 +1,11 @@
 """Where a benchmark writes its JSON: ``bench/results/NAME`` (committed), or
 ``bench/results/quick/NAME`` (ignored by git) for a ``--quick`` run, so that a quick check never
-overwrites the measured results; an explicit path wins over both."""
+overwrites the measured results; an explicit path wins over both. Also the fields every
+benchmark's JSON opens with, and the command line that runs a worker on N MPI ranks."""
 
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -39,3 +41,10 @@ def write_results(name: str, record: dict, quick: bool = False, out=None) -> Pat
     path.write_text(json.dumps(record, indent=1) + "\n")
     print(f"written {path}")
     return path
+
+
+def python_on_ranks(ranks: int, *arguments) -> list[str]:
+    """The command line that runs this Python with ``arguments`` on ``ranks`` MPI ranks, by the
+    ``mpiexec`` of its own environment (the venv's, from the mpich wheel)."""
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    return [str(mpiexec), "-n", str(ranks), sys.executable, *map(str, arguments)]

@@ -17,6 +17,7 @@ are left alone.
 """
 
 import ctypes
+import functools
 import os
 import platform
 
@@ -24,15 +25,12 @@ M_TRIM_THRESHOLD = -1  # glibc's mallopt parameters (malloc.h)
 M_MMAP_MAX = -4
 _GLIBC_VARIABLES = ("MALLOC_MMAP_MAX_", "MALLOC_TRIM_THRESHOLD_")
 
-_state: dict[str, bool] = {}
 
-
+@functools.cache
 def keep_freed_memory() -> bool:
     """Keep freed memory for reuse (see the module's docstring), once per process; whether it
     is kept. Process-wide and local to each rank (no communication)."""
-    if "kept" not in _state:
-        _state["kept"] = _set_glibc()
-    return _state["kept"]
+    return _set_glibc()
 
 
 def _set_glibc() -> bool:
